@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import update_section  # noqa: E402
-from sgi_sim.engine import Engine, EngineConfig, GrainSet, IntruderBody, Walls  # noqa: E402
+from sgi_dem.engine import Engine, EngineConfig, GrainSet, IntruderBody, Walls  # noqa: E402
 
 R = 0.05
 
@@ -80,7 +80,7 @@ def main() -> None:
     lines.append('')
     lines.append(f'A 0.6 s trial of {best[0]} grains at dt = {best[2] * 1e6:.2f} us would take '
                  f'~{est:.0f} s at the best rate above (target < 60 s at >= 2e7 /s).')
-    update_section('dem_engine', 'DEM engine throughput (sgi_sim.engine)', '\n'.join(lines),
+    update_section('dem_engine', 'DEM engine throughput (sgi_dem.engine)', '\n'.join(lines),
                    'bench/bench_dem_engine.py')
 
 

@@ -3,7 +3,7 @@
 Same grains (our prepared, cached beds), contact law, floor, periodic x, gravity and dt;
 plate friction OFF in both; passive intruder with 2 ballast units released from rest on the
 surface. LAMMPS's intruder is a rigid lattice of 1 mm disks with the same mass, centre of
-mass and inertia (sgi_sim.lammps_scene). Reports wall time per simulated second, particle-steps
+mass and inertia (sgi_dem.lammps_scene). Reports wall time per simulated second, particle-steps
 per second, and the trajectory difference over the first 0.15 s against the seed-to-seed
 spread. Our engine runs on the same 2 cores (``--threads``, default 2 numba threads).
 
@@ -30,7 +30,7 @@ os.environ.setdefault('NUMBA_NUM_THREADS', '2')
 
 
 def run_ours(scene, bed, duration, sample_dt, ballast=2, threads=None):
-    from sgi_sim.trial import SimTrial, TrialCondition
+    from sgi_dem.trial import SimTrial, TrialCondition
 
     trial = SimTrial(scene, TrialCondition(ballast=ballast, mode='off'), bed.seed, bed=bed,
                      threads=threads)
@@ -56,7 +56,7 @@ def main() -> int:
     parser.add_argument('--duration', type=float, default=0.15)
     parser.add_argument('--np', type=int, default=2)
     parser.add_argument('--set', action='append', metavar='KEY=VALUE',
-                        help='scene override (as sgi_sim.cli), e.g. region_width_m=0.25')
+                        help='scene override (as sgi_dem.cli), e.g. region_width_m=0.25')
     parser.add_argument('--ballast', type=int, default=2)
     parser.add_argument('--threads', type=int, default=2,
                         help='numba threads of our engine (LAMMPS gets --np ranks)')
@@ -66,11 +66,11 @@ def main() -> int:
     args = parser.parse_args()
 
     from _report import update_section
-    from sgi_sim.bed import get_bed
-    from sgi_sim.cli import scene_from_args
-    from sgi_sim.intruder import intruder_mass
-    from sgi_sim.lammps_scene import lattice_body, run_lammps
-    from sgi_sim.scene import SceneConfig
+    from sgi_dem.bed import get_bed
+    from sgi_dem.cli import scene_from_args
+    from sgi_dem.intruder import intruder_mass
+    from sgi_dem.lammps_scene import lattice_body, run_lammps
+    from sgi_dem.scene import SceneConfig
 
     args.scene = None
     scene_bed = scene_from_args(args) if args.set else SceneConfig().validate()

@@ -40,9 +40,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
-from sgi_release.bag_reader import iter_rosbags  # noqa: E402
-from sgi_release.bag_recover import recover  # noqa: E402
-from sgi_release.bag_writer import BagWriter  # noqa: E402
+from sgi_recording.bag_reader import iter_rosbags  # noqa: E402
+from sgi_recording.bag_recover import recover  # noqa: E402
+from sgi_recording.bag_writer import BagWriter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 

@@ -36,7 +36,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
-from sgi_release.bag_writer import BagWriter  # noqa: E402
+from sgi_recording.bag_writer import BagWriter  # noqa: E402
 
 NS_PER_S = 1_000_000_000
 T0_NS = 1_700_000_000 * NS_PER_S

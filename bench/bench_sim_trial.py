@@ -36,11 +36,11 @@ def main() -> int:
     damping_seeds = args.seeds if args.damping_seeds is None else args.damping_seeds
 
     from _report import update_section
-    from sgi_sim.bed import get_bed, prepare_bed
-    from sgi_sim.engine import ContactParams, GrainSet
-    from sgi_sim.engine.params import default_dt
-    from sgi_sim.scene import SceneConfig
-    from sgi_sim.trial import TrialCondition, run_trial
+    from sgi_dem.bed import get_bed, prepare_bed
+    from sgi_dem.engine import ContactParams, GrainSet
+    from sgi_dem.engine.params import default_dt
+    from sgi_dem.scene import SceneConfig
+    from sgi_dem.trial import TrialCondition, run_trial
 
     scene = SceneConfig().validate()
     seeds = args.seeds
@@ -78,7 +78,7 @@ def main() -> int:
 
     # Stiffness: the paper's quoted E = 5 GPa, nu = 0.28 against the coefficients.
     g = GrainSet.at_rest(beds[seeds[0]].pos, beds[seeds[0]].radius, beds[seeds[0]].mass)
-    from sgi_sim.bed import contact_params
+    from sgi_dem.bed import contact_params
 
     f_col = scene.column_factor  # the same column scaling on both
     f_extra = scene.contact.stiffness_factor  # the trials' extra factor (default 10)

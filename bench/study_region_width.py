@@ -32,9 +32,9 @@ CONDITIONS = (('passive', {'ballast': 2, 'mode': 'off'}),
 
 def _one_bed(width: float, seed: int, duration: float) -> dict:
     """Pour (or load) the bed of this width and seed; run every condition on it."""
-    from sgi_sim.bed import get_bed
-    from sgi_sim.scene import SceneConfig
-    from sgi_sim.trial import TrialCondition, run_trial
+    from sgi_dem.bed import get_bed
+    from sgi_dem.scene import SceneConfig
+    from sgi_dem.trial import TrialCondition, run_trial
 
     scene = SceneConfig().with_changes(region_width_m=width)
     t_bed = time.perf_counter()
@@ -64,7 +64,7 @@ def main() -> int:
     args = parser.parse_args()
 
     from _report import update_section
-    from sgi_sim.scene import SceneConfig
+    from sgi_dem.scene import SceneConfig
 
     default_width = SceneConfig().region_width_m
     tasks = [(w, s) for w in args.widths for s in args.seeds]

@@ -38,8 +38,8 @@ class AnalysisBags:
 
     def loaded(self, mode: str, seed: int = 0):
         """(TrialBag, TrialResult) of a bag, read and analysed once per session."""
-        from sgi_release.analysis.bag_io import load_trial
-        from sgi_release.analysis.metrics import analyze_trial
+        from sgi_analysis.bag_io import load_trial
+        from sgi_analysis.metrics import analyze_trial
 
         key = (mode, seed)
         if key not in self._loaded:

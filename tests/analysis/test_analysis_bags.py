@@ -3,7 +3,7 @@
 Known truth: the scripted plant is task A's ScriptedRotation (its own functions give the
 passive rotation, the peak rate and the 70 deg/s crossing) and sim_node's ``sim/pose`` is the
 ground truth; the controller's ``controller/trigger`` is read back with the project's other
-reader (``sgi_release.bag_reader``, mcap_ros2 over the whole file).
+reader (``sgi_recording.bag_reader``, mcap_ros2 over the whole file).
 """
 
 from __future__ import annotations
@@ -19,16 +19,16 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 import numpy as np
 import pytest
+from sgi_analysis.aggregate import aggregate
+from sgi_analysis.bag_io import load_trial
+from sgi_analysis.errors import ForeignBagError, MissingTopicError, UnreadableBagError
+from sgi_analysis.metrics import analyze_trial
+from sgi_analysis.report import main as report_main
+from sgi_analysis.whatif import main as whatif_main
+from sgi_analysis.whatif import what_if
 from sgi_bridge.motion import ScriptedRotation
-from sgi_release.analysis.aggregate import aggregate
-from sgi_release.analysis.bag_io import load_trial
-from sgi_release.analysis.errors import ForeignBagError, MissingTopicError, UnreadableBagError
-from sgi_release.analysis.metrics import analyze_trial
-from sgi_release.analysis.report import main as report_main
-from sgi_release.analysis.whatif import main as whatif_main
-from sgi_release.analysis.whatif import what_if
-from sgi_release.bag_reader import mcap_path, read_mcap_ros2
-from sgi_release.bag_writer import BagWriter
+from sgi_recording.bag_reader import mcap_path, read_mcap_ros2
+from sgi_recording.bag_writer import BagWriter
 
 pytestmark = pytest.mark.ros
 PROFILE = ScriptedRotation()
@@ -140,7 +140,7 @@ def test_whatif_agrees_with_the_trigger_the_controller_fired(analysis_bags, tmp_
     # (within one sample: the IMU noise of another seed), t0 grows with omega_start.
     out = tmp_path / 'whatif'
     proc = subprocess.run(
-        [str(executable('sgi_release', 'whatif')), str(analysis_bags.bag('off', 0)),
+        [str(executable('sgi_analysis', 'whatif')), str(analysis_bags.bag('off', 0)),
          '--omega-start-dps', '40:100:5', '--output', str(out)],
         capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
@@ -247,7 +247,7 @@ def test_report_cli_tables_figures_and_unusable_bags(analysis_bags, tmp_path):
            'no_imu': copy_without(good, campaign / 'bad' / 'no_imu', 'imu/data_raw'),
            'alien': foreign_mcap(campaign / 'bad' / 'alien.mcap')}
     out = tmp_path / 'report'
-    proc = subprocess.run([str(executable('sgi_release', 'report')), str(campaign),
+    proc = subprocess.run([str(executable('sgi_analysis', 'report')), str(campaign),
                            '--output', str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     trials = json.loads((out / 'trials.json').read_text())

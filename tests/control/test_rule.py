@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from sgi_control.controller_config import ControllerConfig, onboard_limitations
-from sgi_control.errors import ConfigError, RuleStateError
-from sgi_control.rule import ThresholdRule, first_trigger_index
+from sgi_common.control.config import ControllerConfig, onboard_limitations
+from sgi_common.control.errors import ConfigError, RuleStateError
+from sgi_common.control.rule import ThresholdRule, first_trigger_index
 
 DT = 0.002  # s, 500 Hz like the firmware's default rate
 
@@ -300,7 +300,7 @@ def test_first_trigger_index_modes_and_shapes():
 def test_shipped_yaml_equals_the_declared_defaults():
     from pathlib import Path
 
-    from sgi_control.controller_config import PARAMETER_SPECS, config_from_values
+    from sgi_common.control.config import PARAMETER_SPECS, config_from_values
     import yaml
 
     path = (Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / 'sgi_control' / 'config'
@@ -311,7 +311,7 @@ def test_shipped_yaml_equals_the_declared_defaults():
 
 
 def test_yaml_on_off_booleans_mean_the_modes():
-    from sgi_control.controller_config import config_from_values
+    from sgi_common.control.config import config_from_values
     assert config_from_values({'mode': True}).mode == 'on'
     assert config_from_values({'mode': False}).mode == 'off'
     with pytest.raises(ConfigError):

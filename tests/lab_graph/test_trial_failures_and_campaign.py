@@ -7,7 +7,7 @@ import signal
 from fixtures.lab_graph import TopicLog
 from fixtures.processes import wait_until
 import pytest
-from sgi_release.bag_reader import read_mcap_ros2, read_rosbags
+from sgi_recording.bag_reader import read_mcap_ros2, read_rosbags
 from sgi_release.summary import read_summary_json
 
 pytestmark = pytest.mark.ros

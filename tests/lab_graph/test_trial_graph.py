@@ -13,7 +13,7 @@ from pathlib import Path
 from fixtures.lab_graph import TopicLog, header_stamp_ns, latched_qos, sensor_qos
 from fixtures.processes import wait_until
 import pytest
-from sgi_release.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
+from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
 from sgi_release.summary import read_summary_json
 
 pytestmark = pytest.mark.ros
@@ -125,8 +125,8 @@ def test_onboard_trial_device_trigger_agrees_with_the_controller(lab_graph, tmp_
     summary, bag, _proc = run_trial(graph, tmp_path, 'onboard', published)
     topics = check_bag(bag, published)
 
-    from sgi_control.controller_config import ControllerConfig
-    from sgi_control.rule import first_trigger_index
+    from sgi_common.control.config import ControllerConfig
+    from sgi_common.control.rule import first_trigger_index
 
     triggers = [json.loads(m.msg.data) for m in topics['controller/trigger']]
     from_device = [t for t in triggers if t['source'] == 'device']

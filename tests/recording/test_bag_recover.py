@@ -9,9 +9,9 @@ from fixtures.processes import executable
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
-from sgi_release.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
-from sgi_release.bag_recover import BagRecoveryError, main, recover
-from sgi_release.bag_writer import BagWriter
+from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
+from sgi_recording.bag_recover import BagRecoveryError, main, recover
+from sgi_recording.bag_writer import BagWriter
 from std_msgs.msg import String
 
 
@@ -102,7 +102,7 @@ def test_foreign_and_missing_files_fail_clearly(tmp_path, capsys):
     foreign.write_text('this is not an mcap file\n' * 10)
     with pytest.raises(BagRecoveryError, match='not an MCAP file'):
         recover(foreign)
-    tool = executable('sgi_release', 'bag_recover')
+    tool = executable('sgi_recording', 'bag_recover')
     result = subprocess.run([str(tool), str(foreign)], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 2

@@ -10,14 +10,14 @@ import pytest
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
-from sgi_release.bag_reader import (
+from sgi_recording.bag_reader import (
     mcap_channels,
     mcap_metadata,
     read_mcap_ros2,
     read_rosbags,
 )
-from sgi_release.bag_recover import recover
-from sgi_release.bag_writer import (
+from sgi_recording.bag_recover import recover
+from sgi_recording.bag_writer import (
     BagClosedError,
     BagExistsError,
     BagMetadataError,
@@ -25,7 +25,7 @@ from sgi_release.bag_writer import (
     UnknownTopicError,
     qos_profile,
 )
-from sgi_release.msg_definitions import full_definition, type_description_hash
+from sgi_recording.msg_definitions import full_definition, type_description_hash
 from std_msgs.msg import String
 import yaml
 

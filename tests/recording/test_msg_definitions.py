@@ -9,8 +9,8 @@ from pathlib import Path
 import sys
 
 import pytest
-from sgi_release import msg_definitions
-from sgi_release.msg_definitions import (
+from sgi_recording import msg_definitions
+from sgi_recording.msg_definitions import (
     MessageDefinitionError,
     full_definition,
     msg_dependencies,

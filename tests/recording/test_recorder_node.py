@@ -10,7 +10,7 @@ from _compare import assert_same_fields
 from _recorder_helpers import LATCHED, RecorderDriver, imu_sample, sample_index
 from fixtures.processes import executable, wait_until
 import pytest
-from sgi_release.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
+from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
 from std_msgs.msg import String
 
 pytestmark = pytest.mark.ros
@@ -21,7 +21,7 @@ TOPICS = ['imu/data_raw', 'gyro_bias', 'trial/metadata']
 def _start_recorder(launcher, out_dir: Path, **extra):
     params = {'output_dir': str(out_dir), 'topics': TOPICS, 'bag_prefix': 'test'}
     params.update(extra)
-    proc = launcher.ros_run('sgi_release', 'recorder_node', params=params)
+    proc = launcher.ros_run('sgi_recording', 'recorder_node', params=params)
     proc.wait_for_output(r'recorder ready', timeout=30)
     return proc
 
@@ -143,9 +143,9 @@ def test_defaults_equal_config_yaml_and_bad_values_are_rejected(launcher, ros_no
     from rclpy.parameter import parameter_value_to_python
     import yaml
 
-    proc = launcher.ros_run('sgi_release', 'recorder_node')  # no overrides: the defaults
+    proc = launcher.ros_run('sgi_recording', 'recorder_node')  # no overrides: the defaults
     proc.wait_for_output(r'recorder ready', timeout=30)
-    config = Path(get_package_share_directory('sgi_release')) / 'config' / 'recorder_node.yaml'
+    config = Path(get_package_share_directory('sgi_recording')) / 'config' / 'recorder_node.yaml'
     shipped = yaml.safe_load(config.read_text())['recorder_node']['ros__parameters']
     get_client = ros_node.node.create_client(GetParameters, 'recorder_node/get_parameters')
     assert get_client.wait_for_service(timeout_sec=30)
@@ -204,7 +204,7 @@ def test_sigkill_loses_at_most_about_one_flush_period(launcher, ros_node, tmp_pa
     driver.stop_publishing()
     assert not (bag_dir / 'metadata.yaml').exists()
 
-    tool = executable('sgi_release', 'bag_recover')
+    tool = executable('sgi_recording', 'bag_recover')
     result = subprocess.run([str(tool), str(bag_dir)], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stderr

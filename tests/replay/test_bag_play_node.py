@@ -9,8 +9,8 @@ from fixtures.lab_graph import LabGraph, TopicLog, latched_qos, sensor_qos
 from fixtures.processes import wait_until
 from fixtures.replay import assert_same_payload, exit_code
 import pytest
-from sgi_release.bag_writer import BagWriter, qos_profile
-from sgi_release.replay import NS_PER_S, open_replay
+from sgi_recording.bag_writer import BagWriter, qos_profile
+from sgi_recording.replay import NS_PER_S, open_replay
 
 pytestmark = pytest.mark.ros
 T0 = 1_700_000_000 * NS_PER_S
@@ -52,7 +52,7 @@ def test_remapped_filtered_offset_replay_as_fast_as_possible(launcher, ros_node,
     release = TopicLog(ros_node, TimeReference, '/release', latched_qos(), raw=True)
     clock = TopicLog(ros_node, Clock, '/clock', 1000)
     player = launcher.ros_run(
-        'sgi_release', 'bag_play', str(bag), '--as-fast-as-possible', '--remap',
+        'sgi_recording', 'bag_play', str(bag), '--as-fast-as-possible', '--remap',
         'imu/data_raw:=/replayed/imu', '--exclude', 'pump/command', '--stop-offset', '0.8',
         '--start-paused', '--clock', '50')
     player.wait_for_output('bag_play ready')
@@ -99,6 +99,6 @@ def test_remapped_filtered_offset_replay_as_fast_as_possible(launcher, ros_node,
 def test_bad_arguments_exit_2_with_the_reason(launcher, tmp_path, args, message):
     bag = tmp_path / 'bag'
     write_bag(bag)
-    proc = launcher.ros_run('sgi_release', 'bag_play', str(bag), *args)
+    proc = launcher.ros_run('sgi_recording', 'bag_play', str(bag), *args)
     assert exit_code(proc, 30) == 2
     assert message in proc.output()

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from sgi_release.bag_writer import BagWriter, qos_profile
-from sgi_release.replay import (
+from sgi_recording.bag_writer import BagWriter, qos_profile
+from sgi_recording.replay import (
     NS_PER_S,
     PlaybackClock,
     QosSpec,

@@ -19,8 +19,8 @@ from fixtures.lab_graph import LabGraph, TopicLog, latched_qos, sensor_qos
 from fixtures.processes import wait_until
 from fixtures.replay import assert_same_payload, exit_code
 import pytest
-from sgi_release.bag_reader import mcap_metadata, read_mcap_ros2
-from sgi_release.replay import NS_PER_S, open_replay
+from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2
+from sgi_recording.replay import NS_PER_S, open_replay
 
 pytestmark = pytest.mark.ros
 REPLAYED = ['imu/data_raw', 'release']
@@ -121,7 +121,7 @@ def replay_into_controller(launcher, ros_node, bag: Path, tmp_path: Path) -> dic
         info.node_name == 'controller_node'
         for info in ros_node.node.get_publishers_info_by_topic('/diagnostics')), timeout=30.0)
     player = launcher.ros_run(
-        'sgi_release', 'bag_play', str(bag), '--topics', *REPLAYED, '--clock',
+        'sgi_recording', 'bag_play', str(bag), '--topics', *REPLAYED, '--clock',
         '--start-paused', '--start-offset', f'{start_offset_s:.9f}',
         '--wait-for-subscribers', '1')
     player.wait_for_output('bag_play ready')
@@ -196,7 +196,7 @@ def test_every_message_of_a_trial_bag_is_republished_with_its_bytes_and_clock(
     """All topics of the simulated trial's bag, original timing, raw subscribers."""
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
-    from sgi_release.replay_node import message_class, qos_profile
+    from sgi_recording.replay_node import message_class, qos_profile
 
     # The recorder logs a message received before its first /clock at wall time (its
     # fallback), which sorts it ~1.8e9 s after the trial: the replay stops at the trial's
@@ -216,7 +216,7 @@ def test_every_message_of_a_trial_bag_is_republished_with_its_bytes_and_clock(
         logs[topic.name] = TopicLog(ros_node, message_class(topic.type), topic.name,
                                     depth_all, raw=True)
     clock = TopicLog(ros_node, Clock, '/clock', 1000)
-    player = launcher.ros_run('sgi_release', 'bag_play', str(sim_trial_bag), '--clock',
+    player = launcher.ros_run('sgi_recording', 'bag_play', str(sim_trial_bag), '--clock',
                               '--wait-for-subscribers', '1', '--stop-offset',
                               f'{stop_offset_s:.9f}')
     assert exit_code(player, 60) == 0, player.output()[-3000:]

@@ -36,7 +36,7 @@ def _controller_node(launcher: ProcessLauncher, tmp_path) -> tuple[ManagedProces
 
 
 def _recorder_node(launcher: ProcessLauncher, tmp_path) -> tuple[ManagedProcess, str]:
-    return launcher.ros_run('sgi_release', 'recorder_node',
+    return launcher.ros_run('sgi_recording', 'recorder_node',
                             params={'output_dir': str(tmp_path / 'bags')}), 'recorder ready'
 
 
@@ -68,7 +68,7 @@ def _sim_node_http(launcher: ProcessLauncher, tmp_path) -> tuple[ManagedProcess,
 
 def _bag_play(launcher: ProcessLauncher, tmp_path) -> tuple[ManagedProcess, str]:
     from rclpy.serialization import serialize_message
-    from sgi_release.bag_writer import BagWriter, qos_profile
+    from sgi_recording.bag_writer import BagWriter, qos_profile
     from std_msgs.msg import Float32
 
     bag_dir = tmp_path / 'bag'
@@ -79,7 +79,7 @@ def _bag_play(launcher: ProcessLauncher, tmp_path) -> tuple[ManagedProcess, str]
             bag.write('/pump/command', serialize_message(Float32(data=0.5)),
                       t0_ns + k * 10 ** 9)
     # Held until a subscriber comes (none will): it is up and waiting when SIGINT arrives.
-    return launcher.ros_run('sgi_release', 'bag_play', str(bag_dir),
+    return launcher.ros_run('sgi_recording', 'bag_play', str(bag_dir),
                             '--wait-for-subscribers', '1'), 'bag_play ready'
 
 

@@ -11,7 +11,7 @@ import math
 from engine_helpers import sphere_mass
 import numpy as np
 import pytest
-from sgi_sim.engine import (
+from sgi_dem.engine import (
     ContactParams,
     Engine,
     EngineConfig,

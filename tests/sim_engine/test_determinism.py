@@ -14,7 +14,7 @@ import io
 from engine_helpers import hex_bed, sphere_mass
 import numpy as np
 import pytest
-from sgi_sim.engine import Engine, EngineConfig, GrainSet, IntruderBody, Walls
+from sgi_dem.engine import Engine, EngineConfig, GrainSet, IntruderBody, Walls
 
 R = 0.05
 

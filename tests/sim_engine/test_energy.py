@@ -9,7 +9,7 @@ estimate (first order) within 5 % (frictionless run).
 
 from engine_helpers import sphere_mass
 import numpy as np
-from sgi_sim.engine import ContactParams, Engine, EngineConfig, GrainSet, Walls
+from sgi_dem.engine import ContactParams, Engine, EngineConfig, GrainSet, Walls
 
 
 def _gas(params, dt, t_end, plate=0.0, seed=3):

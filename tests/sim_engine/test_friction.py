@@ -12,7 +12,7 @@ import math
 from engine_helpers import sphere_mass
 import numpy as np
 import pytest
-from sgi_sim.engine import ContactParams, Engine, EngineConfig, GrainSet, IntruderBody, Walls
+from sgi_dem.engine import ContactParams, Engine, EngineConfig, GrainSet, IntruderBody, Walls
 
 G = 9.81
 MU = 0.5

@@ -11,7 +11,7 @@ import math
 from engine_helpers import hex_bed, sphere_mass
 import numpy as np
 import pytest
-from sgi_sim.engine import (
+from sgi_dem.engine import (
     ContactParams,
     Engine,
     EngineConfig,
@@ -55,7 +55,7 @@ def test_dt_below_critical_runs_and_above_is_caught():
 
 def test_default_dt_is_well_below_critical():
     grains, _ = _impacting_bed()
-    from sgi_sim.engine import default_dt
+    from sgi_dem.engine import default_dt
     assert default_dt(ContactParams(), grains) < 0.25 * critical_dt(ContactParams(), grains)
 
 

@@ -10,8 +10,8 @@ from engine_helpers import sphere_mass
 from naive import naive_step
 import numpy as np
 import pytest
-from sgi_sim.engine import ContactParams, Engine, EngineConfig, GrainSet, IntruderBody, Walls
-from sgi_sim.engine import kernels as K
+from sgi_dem.engine import ContactParams, Engine, EngineConfig, GrainSet, IntruderBody, Walls
+from sgi_dem.engine import kernels as K
 
 RTOL = 1e-9
 

@@ -11,9 +11,9 @@ import sys
 
 from mcap_ros2.reader import read_ros2_messages
 import pytest
+from sgi_analysis.bag_io import load_trial
+from sgi_analysis.metrics import analyze_trial
 from sgi_bridge.motion import ScriptedRotation
-from sgi_release.analysis.bag_io import load_trial
-from sgi_release.analysis.metrics import analyze_trial
 
 pytestmark = pytest.mark.ros
 

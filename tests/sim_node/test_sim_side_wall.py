@@ -31,8 +31,8 @@ def _stamp_s(msg) -> float:
 def test_left_wall_places_the_intruder_gap_from_the_wall(launcher, ros_node, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
-    from sgi_sim.intruder import intruder_mass
-    from sgi_sim.scene import SceneConfig
+    from sgi_dem.intruder import intruder_mass
+    from sgi_dem.scene import SceneConfig
 
     scene = SceneConfig.from_yaml(str(SMALL_SCENE))
     radius = scene.intruder.radius_m

@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 import pytest
-from sgi_sim.bed import _lattice_batch, bed_cache_path, get_bed, pour_rng, prepare_bed
-from sgi_sim.scene import SceneConfig
-from sgi_sim.trial import SimTrial, TrialCondition, run_trial
+from sgi_dem.bed import _lattice_batch, bed_cache_path, get_bed, pour_rng, prepare_bed
+from sgi_dem.scene import SceneConfig
+from sgi_dem.trial import SimTrial, TrialCondition, run_trial
 
 
 def small_scene(**changes) -> SceneConfig:

@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-EXE = Path(__file__).resolve().parents[2] / 'ros_ws/install/sgi_sim/lib/sgi_sim/prepare_bed'
+EXE = Path(__file__).resolve().parents[2] / 'ros_ws/install/sgi_dem/lib/sgi_dem/prepare_bed'
 SMALL = ['--set', 'region_width_m=0.10', '--set', 'region_fill_height_m=0.03',
          '--set', 'grain_radius_min_m=0.002', '--set', 'intruder.radius_m=0.02',
          '--set', 'intruder.ballast_pos_body_m=[-0.012, 0.0]',

@@ -9,7 +9,7 @@ bookkeeping).
 
 import numpy as np
 import pytest
-from sgi_sim.scene import SceneConfig
+from sgi_dem.scene import SceneConfig
 
 lammps = pytest.importorskip('lammps')
 
@@ -28,7 +28,7 @@ def _setup():
 
 
 def _run_lammps(scene, radius, mass, pos, vel, omega):
-    from sgi_sim.lammps_scene import lammps_coefficients
+    from sgi_dem.lammps_scene import lammps_coefficients
 
     lmp = lammps.lammps(cmdargs=['-log', 'none', '-screen', 'none', '-nocite'])
     try:
@@ -61,8 +61,8 @@ def _run_lammps(scene, radius, mass, pos, vel, omega):
 
 
 def _run_ours(scene, radius, mass, pos, vel, omega):
-    from sgi_sim.bed import contact_params
-    from sgi_sim.engine import Engine, EngineConfig, GrainSet, Walls
+    from sgi_dem.bed import contact_params
+    from sgi_dem.engine import Engine, EngineConfig, GrainSet, Walls
 
     grains = GrainSet(pos=pos.copy(), vel=vel.copy(), omega=omega.copy(), radius=radius,
                       mass=mass)

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sgi_sim.bladder import BladderModel, analytic_radius, sphere_radius, sphere_volume
-from sgi_sim.errors import SceneConfigError
-from sgi_sim.intruder import intruder_mass, resting_height
-from sgi_sim.lammps_scene import body_mass_properties, lattice_body
-from sgi_sim.scene import SceneConfig
+from sgi_dem.bladder import BladderModel, analytic_radius, sphere_radius, sphere_volume
+from sgi_dem.errors import SceneConfigError
+from sgi_dem.intruder import intruder_mass, resting_height
+from sgi_dem.lammps_scene import body_mass_properties, lattice_body
+from sgi_dem.scene import SceneConfig
 
-CONFIG_YAML = Path(__file__).resolve().parents[2] / 'ros_ws/src/sgi_sim/config/scene_default.yaml'
+CONFIG_YAML = Path(__file__).resolve().parents[2] / 'ros_ws/src/sgi_dem/config/scene_default.yaml'
 
 
 def test_mass_mapping_reproduces_the_cells_weight_per_face_area():
@@ -138,7 +138,7 @@ def test_scene_validation_and_yaml_roundtrip():
 
 def test_contact_stiffness_is_coefficient_times_column_times_factor():
     """Kn, Kt handed to the engine = paper coefficient x column factor x stiffness_factor."""
-    from sgi_sim.bed import contact_params
+    from sgi_dem.bed import contact_params
 
     scene = SceneConfig().validate()
     f = scene.column_factor * scene.contact.stiffness_factor

@@ -9,9 +9,9 @@ the bladder's side. No ROS, no physics.
 import math
 
 import pytest
-from sgi_sim.errors import SceneConfigError
-from sgi_sim.scene import default_scene
-from sgi_sim.trial import TrialCondition, bladder_faces, mirrored_angle_deg
+from sgi_dem.errors import SceneConfigError
+from sgi_dem.scene import default_scene
+from sgi_dem.trial import TrialCondition, bladder_faces, mirrored_angle_deg
 
 
 def _scene_with_bladder_at(angle_deg: float):

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <depend>rclpy</depend>
+  <depend>sgi_common</depend>
   <depend>ament_index_python</depend>
   <depend>builtin_interfaces</depend>
   <depend>rcl_interfaces</depend>

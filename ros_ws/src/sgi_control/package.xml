@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <depend>rclpy</depend>
+  <depend>sgi_common</depend>
   <depend>sgi_bridge</depend>
   <depend>rcl_interfaces</depend>
   <depend>sensor_msgs</depend>

@@ -3,13 +3,15 @@
 <package format="3">
   <name>sgi_release</name>
   <version>0.1.0</version>
-  <description>Electromagnet release, trial state machine, campaigns and the rosbag2-compatible MCAP recorder.</description>
+  <description>Electromagnet release, its interlocks, the trial state machine and campaigns.</description>
   <maintainer email="sgi-lab@example.org">SGI lab</maintainer>
   <license>Apache-2.0</license>
 
   <depend>rclpy</depend>
   <depend>sgi_bridge</depend>
-  <depend>sgi_control</depend>
+  <depend>sgi_common</depend>
+  <depend>sgi_recording</depend>
+  <depend>sgi_analysis</depend>
   <depend>builtin_interfaces</depend>
   <depend>rcl_interfaces</depend>
   <depend>sensor_msgs</depend>

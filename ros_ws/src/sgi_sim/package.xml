@@ -3,12 +3,14 @@
 <package format="3">
   <name>sgi_sim</name>
   <version>0.1.0</version>
-  <description>Quasi-2D DEM simulation of the SGI scene and the node that takes the real intruder's place.</description>
+  <description>The simulated intruder: plant, sim clock, IMU model, the node that takes the real intruder's place, the simulated graph trial and sim campaigns.</description>
   <maintainer email="sgi-lab@example.org">SGI lab</maintainer>
   <license>Apache-2.0</license>
 
   <depend>rclpy</depend>
   <depend>sgi_bridge</depend>
+  <depend>sgi_common</depend>
+  <depend>sgi_dem</depend>
   <depend>sgi_control</depend>
   <depend>sgi_release</depend>
   <depend>ament_index_python</depend>

@@ -26,7 +26,6 @@ setup(
     entry_points={
         'console_scripts': [
             'sim_node = sgi_sim.sim_node:main',
-            'prepare_bed = sgi_sim.cli:prepare_bed_main',
             'sim_graph_trial = sgi_sim.graph_trial:main',
             'sim_campaign = sgi_sim.sim_campaign:main',
         ],

@@ -1,6 +1,6 @@
 """controller_node: the threshold controller of the SGI (docs/interfaces.md, sgi_control).
 
-Thin: the decisions are :class:`sgi_control.rule.ThresholdRule`; this node feeds it IMU
+Thin: the decisions are :class:`sgi_common.control.rule.ThresholdRule`; this node feeds it IMU
 samples (``imu/data_raw``, omega_z in rad/s), ticks it on the node clock (silence timeout,
 max inflation), and turns its decisions into ``pump/command`` (offboard) or into the bridge's
 autonomous mode (onboard, where the firmware decides and this node checks it agrees).
@@ -47,11 +47,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, TimeReference
-from std_msgs.msg import Float32, Header, String
-from std_srvs.srv import SetBool, Trigger
-
-from sgi_control import ros_conv
-from sgi_control.controller_config import (
+from sgi_common.control.config import (
     CONDITION_PARAMETERS,
     PARAMETER_SPECS,
     ControllerConfig,
@@ -59,8 +55,12 @@ from sgi_control.controller_config import (
     onboard_limitations,
     validate_placement,
 )
-from sgi_control.errors import ArmRefused, ConfigError
-from sgi_control.rule import Decision, ThresholdRule, TriggerEvent
+from sgi_common.control.errors import ArmRefused, ConfigError
+from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
+from std_msgs.msg import Float32, Header, String
+from std_srvs.srv import SetBool, Trigger
+
+from sgi_control import ros_conv
 
 TICK_PERIOD_S = 0.01          # silence / max-inflation checks; 10x finer than the default timeout
 DIAGNOSTICS_PERIOD_S = 1.0

@@ -14,10 +14,9 @@ from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sgi_common.control.config import PARAMETER_SPECS
+from sgi_common.control.rule import TriggerEvent
 from std_msgs.msg import String
-
-from sgi_control.controller_config import PARAMETER_SPECS
-from sgi_control.rule import TriggerEvent
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,

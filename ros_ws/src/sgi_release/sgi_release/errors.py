@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from sgi_common.errors import SgiError
 
-class SgiReleaseError(Exception):
+
+class SgiReleaseError(SgiError):
     """Root of every error raised by the sgi_release package."""
 
 

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import time
 
-from sgi_sim.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
+from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
 
 EXTRA_TOPICS = ['sim/bladder_torque', 'sim/bladder_radius', 'sim/twist']
 RECORDED_TOPICS = [
@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
             'imu_silence_timeout_s': ns.imu_silence_timeout_s,
             'max_inflation_s': ns.max_inflation_s}))
         recorder, recorder_log = start('recorder_node', ros_argv(
-            'sgi_release', 'recorder_node', {**sim_time, 'output_dir': str(out / 'bags'),
+            'sgi_recording', 'recorder_node', {**sim_time, 'output_dir': str(out / 'bags'),
                                              'topics': RECORDED_TOPICS}))
         trial = subprocess.Popen(ros_argv('sgi_release', 'trial', sim_time,
                                           *trial_runner_args(ns, out)),

@@ -1,6 +1,6 @@
 """The plant the simulation node drives: one interface, two implementations.
 
-* :class:`DemPlant` - the DEM scene of task E2 (:class:`sgi_sim.trial.SimTrial`): the
+* :class:`DemPlant` - the DEM scene of task E2 (:class:`sgi_dem.trial.SimTrial`): the
   intruder in a prepared granular bed, the bladder growing while the pump runs.
 * :class:`ScriptedPlant` - task A's :class:`sgi_bridge.motion.ScriptedRotation` with
   ``reactive=True``: a scripted stand-in (NOT physics) for the node's mechanics: the paper's
@@ -17,8 +17,9 @@ from dataclasses import dataclass, replace
 import math
 from typing import Protocol
 
-from sgi_sim.bladder import BladderModel
-from sgi_sim.scene import BladderConfig
+from sgi_dem.bladder import BladderModel
+from sgi_dem.scene import BladderConfig
+
 from sgi_sim.sim_errors import PlantError, SimConfigError
 
 PLANTS = ('dem', 'scripted')
@@ -152,7 +153,7 @@ class ScriptedPlant:
 
 
 class DemPlant:
-    """Task E2's step-wise DEM trial (:class:`sgi_sim.trial.SimTrial`) behind the interface.
+    """Task E2's step-wise DEM trial (:class:`sgi_dem.trial.SimTrial`) behind the interface.
 
     ``trial`` is a constructed ``SimTrial`` (prepared bed, intruder held at the surface).
     SimTrial reports the disk's geometric centre in the DEM region's coordinates (floor at
@@ -181,11 +182,11 @@ class DemPlant:
         ``side_wall`` None (periodic region, released at its centre) or 'left'/'right': a
         walled region (its own bed), the intruder released ``side_wall_gap_m`` (m, rim to
         wall) from that wall, the bladder on the side away from it
-        (:meth:`sgi_sim.trial.TrialCondition.scene_for`).
+        (:meth:`sgi_dem.trial.TrialCondition.scene_for`).
         """
-        from sgi_sim.errors import SceneConfigError
-        from sgi_sim.scene import SceneConfig, default_scene
-        from sgi_sim.trial import SimTrial, TrialCondition
+        from sgi_dem.errors import SceneConfigError
+        from sgi_dem.scene import SceneConfig, default_scene
+        from sgi_dem.trial import SimTrial, TrialCondition
 
         scene = SceneConfig.from_yaml(scene_file) if scene_file else default_scene()
         # The controller is the ROS graph's: the plant itself runs passive (mode off).

@@ -15,7 +15,7 @@ and the trial runner as separate processes on sim time) with its OWN
 other; up to ``--jobs`` run at once.
 
 Order: the beds every pending trial needs are prepared (or found in the cache) first and
-timed separately; then the trials; then ``sgi_release.analysis`` on the campaign's bag
+timed separately; then the trials; then ``sgi_analysis`` on the campaign's bag
 folder, a summary table, and where the bags and the report are.
 
 Directory layout (resumable; the plan / finished-trial rules are D2's ``sgi_release.campaign``
@@ -51,10 +51,9 @@ import sys
 import threading
 import time
 
+from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
+from sgi_dem.errors import SgiSimError
 import yaml
-
-from sgi_sim.errors import SgiSimError
-from sgi_sim.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
 
 PLANTS = ('dem', 'scripted')
 _SIM_KEYS = {'plant', 'bed_seeds', 'physics_duration_s', 'scene_file', 'trial_timeout_s',
@@ -186,7 +185,7 @@ def prepare_beds(campaign: SimCampaign, seeds: list[int], say, walls: bool = Fal
     the side-wall trials); returns the wall seconds."""
     if campaign.sim.plant != 'dem' or not seeds:
         return 0.0
-    argv = [sys.executable, '-m', 'sgi_sim.cli', 'prepare_bed', '--quiet',
+    argv = [sys.executable, '-m', 'sgi_dem.cli', 'prepare_bed', '--quiet',
             '--seeds', *[str(s) for s in seeds]]
     if campaign.sim.scene_file:
         argv += ['--scene', campaign.sim.scene_file]
@@ -660,8 +659,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (out / BAGS_DIR).is_dir():
         say(f'no trial has finished yet: no report (see {out / FAILED_DIR})')
     elif not ns.no_report:
-        from sgi_release.analysis.errors import AnalysisError
-        from sgi_release.analysis.report import build_report
+        from sgi_analysis.errors import AnalysisError
+        from sgi_analysis.report import build_report
 
         try:
             report = build_report(out / BAGS_DIR, out / REPORT_DIR)

@@ -1,12 +1,12 @@
 """Typed errors of the simulation node's ROS-free core (plants, IMU model, clock, boards).
 
-Subclasses of the package root :class:`sgi_sim.errors.SgiSimError`; every message carries
+Subclasses of the package root :class:`sgi_dem.errors.SgiSimError`; every message carries
 the offending value.
 """
 
 from __future__ import annotations
 
-from sgi_sim.errors import SgiSimError
+from sgi_dem.errors import SgiSimError
 
 
 class SimNodeError(SgiSimError):

@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from sgi_sim.side_wall import GAP_MAX_M, WALL_SIDES
+from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES
+
 from sgi_sim.sim_errors import SimConfigError
 
 INTERFACES = ('topics', 'http')
@@ -38,7 +39,7 @@ PARAMETER_SPECS: dict[str, ParamSpec] = {
                            'topics/services; http: serve the firmware HTTP contract '
                            '(task A emulators) so the real bridge and release nodes run',
                            choices=INTERFACES),
-    'plant': ParamSpec('dem', 'dem: the DEM scene (sgi_sim.trial.SimTrial); scripted: '
+    'plant': ParamSpec('dem', 'dem: the DEM scene (sgi_dem.trial.SimTrial); scripted: '
                        "task A's ScriptedRotation(reactive) stand-in (not physics)",
                        choices=PLANTS),
     'time_mode': ParamSpec('lockstep', 'lockstep: the next sample waits for the ack of the '
@@ -172,5 +173,5 @@ def _check_number(name: str, value: object, bounds: tuple[float, float] | None,
 
 
 def side_wall_of(value: str) -> str | None:
-    """``dem.side_wall`` as :class:`sgi_sim.trial.TrialCondition` takes it ('none' -> None)."""
+    """``dem.side_wall`` as :class:`sgi_dem.trial.TrialCondition` takes it ('none' -> None)."""
     return None if value == 'none' else value

@@ -1,0 +1,1 @@
+"""ROS-free definitions shared by every SGI package."""

@@ -1,0 +1,4 @@
+"""The threshold controller's rule and configuration.
+
+ROS-free: shared by the controller node, the DEM trial and the analysis.
+"""

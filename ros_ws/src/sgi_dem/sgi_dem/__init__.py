@@ -1,0 +1,1 @@
+"""Quasi-2D DEM of the SGI scene."""

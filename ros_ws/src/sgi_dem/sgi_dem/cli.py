@@ -1,0 +1,232 @@
+"""Command lines of the scene layer (no ROS).
+
+- ``prepare_bed`` (console script): pour and cache beds for seeds.
+  ``prepare_bed --seeds 0 1 2 [--scene my.yaml] [--set plate_friction=0.3] [--force]``
+- ``python -m sgi_dem.cli trial --ballast 2 --mode threshold --seed 0`` : one simulated trial,
+  summary as JSON (optionally the series as .npz with ``--out``).
+- ``python -m sgi_dem.cli campaign --seeds 0 1 2 --out runs/campaign.json`` : ballast 1, 2, 3
+  x passive / threshold 70 deg/s, the results table of docs/SIMULATION.md.
+- ``python -m sgi_dem.cli calibrate ...`` : see sgi_dem.calibration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from sgi_dem.errors import SgiSimError
+
+
+def _parse_value(text: str) -> Any:
+    import yaml
+
+    value = yaml.safe_load(text)
+    if isinstance(value, str):  # YAML 1.1 reads '3.6e6' (no dot) as a string
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def scene_from_args(args: argparse.Namespace) -> Any:
+    from sgi_dem.scene import SceneConfig
+
+    scene = SceneConfig.from_yaml(args.scene) if args.scene else SceneConfig().validate()
+    changes = {}
+    for item in args.set or []:
+        if '=' not in item:
+            raise SystemExit(f'--set expects key=value, got {item!r}')
+        key, value = item.split('=', 1)
+        changes[key.strip().replace('.', '__')] = _parse_value(value)
+    return scene.with_changes(**changes) if changes else scene
+
+
+def _add_scene_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--scene', help='scene YAML (default: the built-in defaults)')
+    parser.add_argument('--set', action='append', metavar='KEY=VALUE',
+                        help='override a scene value, e.g. plate_friction=0.3 or '
+                             'contact.damping=tsuji (repeatable)')
+
+
+def prepare_bed_main(argv: list[str] | None = None) -> int:
+    """Pour, relax and cache beds: one per seed. Prints one JSON line per bed."""
+    parser = argparse.ArgumentParser(prog='prepare_bed', description=prepare_bed_main.__doc__)
+    _add_scene_args(parser)
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0])
+    parser.add_argument('--force', action='store_true', help='re-pour even if cached')
+    parser.add_argument('--walls', action='store_true',
+                        help='side walls instead of periodic x (the side-wall scene)')
+    parser.add_argument('--quiet', action='store_true')
+    args = parser.parse_args(argv)
+    from sgi_dem.bed import bed_cache_path, get_bed, prepare_bed, save_bed
+
+    try:
+        scene = scene_from_args(args)
+        if args.walls:
+            scene = scene.with_changes(periodic_x=False)
+        log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        for seed in args.seeds:
+            path = bed_cache_path(scene, seed)
+            if args.force:
+                bed = prepare_bed(scene, seed, log=log)
+                save_bed(bed, path)
+            else:
+                bed = get_bed(scene, seed, log=log)
+            print(json.dumps({'seed': seed, 'path': str(path), 'from_cache': bed.from_cache,
+                              'n_grains': bed.n_grains, 'phi_2d': round(bed.phi_2d, 4),
+                              'surface_y_m': round(bed.surface_y_m, 5),
+                              'prep_wall_s': round(bed.prep_wall_s, 2),
+                              'prep_sim_s': round(bed.prep_sim_s, 3)}), flush=True)
+    except SgiSimError as exc:
+        print(f'prepare_bed: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
+def _condition_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--ballast', type=int, default=2)
+    parser.add_argument('--mode', choices=('off', 'threshold', 'on'), default='off')
+    parser.add_argument('--omega-start-dps', type=float, default=70.0)
+    parser.add_argument('--side-wall', choices=('left', 'right'), default=None)
+    parser.add_argument('--duration', type=float, default=0.6, help='s of physics')
+
+
+def trial_main(argv: list[str] | None = None) -> int:
+    """One simulated trial; prints its summary as JSON."""
+    parser = argparse.ArgumentParser(prog='sgi_dem.cli trial', description=trial_main.__doc__)
+    _add_scene_args(parser)
+    _condition_args(parser)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--out', help='write the series + summary to this .npz')
+    parser.add_argument('--threads', type=int, default=None,
+                        help='numba threads (default 1; 2 is faster only on idle cores)')
+    args = parser.parse_args(argv)
+    from sgi_dem.engine import EngineError
+    from sgi_dem.trial import TrialCondition, run_trial, save_result
+
+    try:
+        scene = scene_from_args(args)
+        cond = TrialCondition(ballast=args.ballast, mode=args.mode,
+                              omega_start_dps=args.omega_start_dps,
+                              side_wall=args.side_wall).validate()
+        result = run_trial(scene, cond, args.seed, duration_s=args.duration,
+                           log=lambda m: print(m, file=sys.stderr, flush=True),
+                           threads=args.threads)
+        if args.out:
+            save_result(result, args.out)
+        print(json.dumps(result.summary()), flush=True)
+    except (SgiSimError, EngineError) as exc:
+        print(f'trial: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
+def campaign_main(argv: list[str] | None = None) -> int:
+    """Ballast 1, 2, 3 x (passive, threshold) over seeds: summaries into one JSON file."""
+    parser = argparse.ArgumentParser(prog='sgi_dem.cli campaign')
+    _add_scene_args(parser)
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
+    parser.add_argument('--ballast', type=int, nargs='+', default=[1, 2, 3])
+    parser.add_argument('--modes', nargs='+', default=['off', 'threshold'])
+    parser.add_argument('--duration', type=float, default=0.6)
+    parser.add_argument('--out', default='runs/campaign.json')
+    args = parser.parse_args(argv)
+    from pathlib import Path
+
+    from sgi_dem.engine import EngineError
+    from sgi_dem.trial import TrialCondition, run_trial
+
+    scene = scene_from_args(args)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows = json.loads(out.read_text()) if out.exists() else []
+    done = {(r['label'], r['seed']) for r in rows}
+    for seed in args.seeds:
+        for ballast in args.ballast:
+            for mode in args.modes:
+                cond = TrialCondition(ballast=ballast, mode=mode).validate()
+                if (cond.label, seed) in done:
+                    continue
+                try:
+                    res = run_trial(scene, cond, seed, duration_s=args.duration)
+                except (SgiSimError, EngineError) as exc:  # one failed trial: log, go on
+                    print(f'campaign: {cond.label} seed {seed}: {exc}', file=sys.stderr)
+                    continue
+                row = res.summary()
+                rows.append(row)
+                out.write_text(json.dumps(rows, indent=1))  # resumable
+                print(json.dumps({k: row[k] for k in ('label', 'seed', 'final_rotation_deg',
+                                                      'drift_m', 'z_max_m', 't0_s',
+                                                      'wall_s')}), flush=True)
+    return 0
+
+
+PAPER = {  # (ballast, mode): (rotation deg CCW, drift cm; negative = left), the paper's text
+    (2, 'off'): ('~40', '~-1'), (2, 'threshold'): ('~0 (nearly suppressed)', '~0'),
+    (1, 'off'): ('>15', '-0.5'), (1, 'threshold'): ('~8', '-0.25'),
+    (3, 'off'): ('>60', '-1.8'), (3, 'threshold'): ('~20', '< -0.5'),
+}
+
+
+def results_table(rows: list[dict[str, Any]], calibration: tuple[int, str] = (2, 'off')) -> str:
+    """Markdown table: mean +- std over seeds per condition, next to the paper's numbers."""
+    import numpy as np
+
+    groups: dict[tuple[int, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        key = (r['condition']['ballast'], r['condition']['mode'])
+        groups.setdefault(key, []).append(r)
+    lines = ['| ballast | bladder | seeds | rotation (deg, CCW +) | paper | drift (cm) | paper | '
+             'z_max (cm) | t0 (s) |', '|---|---|---|---|---|---|---|---|---|']
+
+    def ms(values: list[float]) -> str:
+        v = np.asarray(values, dtype=float)
+        sd = float(np.std(v, ddof=1)) if len(v) > 1 else float('nan')
+        return f'{np.mean(v):.1f} +- {sd:.1f}' if len(v) > 1 else f'{v[0]:.1f}'
+
+    for key in sorted(groups):
+        g = groups[key]
+        t0s = [r['t0_s'] for r in g if r['t0_s'] is not None]
+        paper = PAPER.get(key, ('', ''))
+        mark = ' **(calibration)**' if key == calibration else ''
+        lines.append(
+            f'| {key[0]} | {"70 deg/s" if key[1] == "threshold" else key[1]}{mark} | {len(g)} | '
+            f'{ms([r["final_rotation_deg"] for r in g])} | {paper[0]} | '
+            f'{ms([100 * r["drift_m"] for r in g])} | {paper[1]} | '
+            f'{ms([100 * r["z_max_m"] for r in g])} | '
+            f'{ms(t0s) if t0s else "-"} |')
+    return '\n'.join(lines)
+
+
+def table_main(argv: list[str] | None = None) -> int:
+    """Print the results table of a campaign JSON file."""
+    parser = argparse.ArgumentParser(prog='sgi_dem.cli table')
+    parser.add_argument('path')
+    args = parser.parse_args(argv)
+    from pathlib import Path
+
+    print(results_table(json.loads(Path(args.path).read_text())))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = {'prepare_bed': prepare_bed_main, 'trial': trial_main,
+                'campaign': campaign_main, 'table': table_main}
+    try:
+        from sgi_dem.calibration import calibrate_main
+
+        commands['calibrate'] = calibrate_main
+    except ImportError:
+        pass
+    if not argv or argv[0] not in commands:
+        print(f'usage: python -m sgi_dem.cli {{{",".join(commands)}}} ...', file=sys.stderr)
+        return 2
+    return commands[argv[0]](argv[1:])
+
+
+if __name__ == '__main__':
+    sys.exit(main())

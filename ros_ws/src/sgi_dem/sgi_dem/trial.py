@@ -1,0 +1,366 @@
+"""A simulated SGI trial: prepared bed + intruder + the project's controller rule.
+
+Two ways in:
+
+- ``run_trial(scene, condition, seed)``: a whole trial (release, 0.6 s of physics, the
+  controller rule of ``sgi_common.control.rule`` fed with the true omega at the IMU rate) ->
+  ``TrialResult`` (time series, t0, final rotation, drift, z_max).
+- ``SimTrial``: the step-wise plant the ROS node drives: ``release()``, ``set_pump(duty)``,
+  ``step(dt_out) -> SimState``, ``state()``.
+
+Conventions: x right, y up (m), the disk's geometric centre (the paper's tracked dot);
+theta and omega CCW positive (rad, rad/s); torques CCW positive (N m) - the paper's torque
+figure uses the opposite sign (negative = CCW). Drift = x(end) - x(release), left negative.
+z_max = the largest depth of the centre below its release height (m). Time t = 0 at release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+import math
+import time
+from typing import Any
+
+import numpy as np
+from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
+
+from sgi_dem.bed import PreparedBed, get_bed, make_engine
+from sgi_dem.bladder import BladderModel
+from sgi_dem.errors import SceneConfigError, TrialError
+from sgi_dem.intruder import intruder_mass, resting_height
+from sgi_dem.scene import SceneConfig
+
+MODES = ('off', 'threshold', 'on')
+SIDE_WALLS = (None, *WALL_SIDES)
+
+
+def mirrored_angle_deg(angle_deg: float) -> float:
+    """A body-frame angle (deg, CCW from +x) mirrored about the vertical, in [0, 360)."""
+    return (180.0 - float(angle_deg)) % 360.0
+
+
+def bladder_faces(angle_deg: float, side_wall: str) -> bool:
+    """True when a bladder at ``angle_deg`` (body frame, deg) sits on ``side_wall``'s side."""
+    # 1e-9: an angle on the vertical axis (90/270 deg) belongs to neither side.
+    cos = math.cos(math.radians(angle_deg))
+    return cos < -1e-9 if side_wall == 'left' else cos > 1e-9
+
+
+@dataclass(frozen=True)
+class TrialCondition:
+    """One experimental condition: ballast units, controller mode/threshold, side wall."""
+
+    ballast: int = 2
+    mode: str = 'off'  # off (passive) | threshold (|omega| >= omega_start) | on (from release)
+    omega_start_dps: float = 70.0
+    duty: float = 1.0
+    side_wall: str | None = None  # None: periodic region; 'left'/'right': a wall that side
+    side_wall_gap_m: float = 0.01  # rim-to-wall gap at release (m)
+
+    def validate(self) -> TrialCondition:
+        if not isinstance(self.ballast, (int, np.integer)) or not 0 <= self.ballast <= 10:
+            raise SceneConfigError(f'ballast = {self.ballast!r} not an integer in [0, 10]')
+        if self.mode not in MODES:
+            raise SceneConfigError(f'mode = {self.mode!r} not one of {MODES}')
+        if not math.isfinite(self.omega_start_dps) or not 0.0 < self.omega_start_dps < 2000.0:
+            raise SceneConfigError(f'omega_start_dps = {self.omega_start_dps!r} not in (0, 2000)')
+        if not math.isfinite(self.duty) or not 0.0 < self.duty <= 1.0:
+            raise SceneConfigError(f'duty = {self.duty!r} not in (0, 1]')
+        if self.side_wall not in SIDE_WALLS:
+            raise SceneConfigError(f'side_wall = {self.side_wall!r} not one of {SIDE_WALLS}')
+        if not gap_is_valid(self.side_wall_gap_m):
+            raise SceneConfigError(f'side_wall_gap_m = {self.side_wall_gap_m!r} not in '
+                                   f'[0, {GAP_MAX_M:g})')
+        return self
+
+    def scene_for(self, scene: SceneConfig) -> SceneConfig:
+        """The scene this condition runs in.
+
+        Side-wall conditions need real walls (``periodic_x`` off: the region runs
+        0..region_width_m) and the bladder on the side AWAY from the wall, as in the paper
+        (the bladder opposite a nearby boundary compensates the rolling away from the wall):
+        when the wall is on the bladder's side (``bladder.angle_deg`` in the body frame, CCW
+        from +x: cos < 0 is the left half, cos > 0 the right half), the angle is mirrored
+        about the vertical, angle -> (180 - angle) mod 360 deg (225 lower left -> 315 lower
+        right for a left wall). A bladder on the vertical axis (90, 270 deg) faces neither
+        wall and is kept. Without a wall the scene is returned unchanged.
+        """
+        if self.side_wall is None:
+            return scene
+        changes: dict[str, Any] = {}
+        if scene.periodic_x:
+            changes['periodic_x'] = False
+        angle = scene.bladder.angle_deg
+        if bladder_faces(angle, self.side_wall):
+            changes['bladder__angle_deg'] = mirrored_angle_deg(angle)
+        return scene.with_changes(**changes) if changes else scene
+
+    @property
+    def label(self) -> str:
+        ctl = 'passive' if self.mode == 'off' else (
+            'on' if self.mode == 'on' else f'thr{self.omega_start_dps:g}')
+        wall = '' if self.side_wall is None else f'_wall{self.side_wall}'
+        return f'b{self.ballast}_{ctl}{wall}'
+
+
+@dataclass
+class SimState:
+    """The plant's state at sim_time_s (see the module docstring for units and signs)."""
+
+    sim_time_s: float
+    t_s: float  # since release (0 before release)
+    released: bool
+    x: float
+    y: float
+    theta: float
+    vx: float
+    vy: float
+    omega: float
+    fx: float
+    fy: float
+    torque: float
+    bladder_torque: float
+    pump_duty: float
+    bladder_radius_m: float
+
+
+class SimTrial:
+    """A prepared bed with the intruder held on the surface, advanced on demand."""
+
+    def __init__(self, scene: SceneConfig, condition: TrialCondition, seed: int,
+                 bed: PreparedBed | None = None, bladder_update_steps: int = 10,
+                 settle_s: float = 0.01, use_cache: bool = True, log: Any = None,
+                 threads: int | None = None) -> None:
+        condition.validate()
+        self.scene = condition.scene_for(scene.validate())
+        self.condition = condition
+        self.seed = int(seed)
+        self.bed = bed if bed is not None else get_bed(self.scene, seed, use_cache=use_cache,
+                                                       log=log)
+        if bladder_update_steps < 1:
+            raise TrialError(f'bladder_update_steps = {bladder_update_steps!r} < 1')
+        self.bladder_update_steps = int(bladder_update_steps)
+        self.mass = intruder_mass(self.scene.intruder, condition.ballast)
+        self._bladder = BladderModel(self.scene.bladder)
+        icfg = self.scene.intruder
+        width = self.scene.region_width_m
+        if condition.side_wall == 'left':
+            x_c = icfg.radius_m + condition.side_wall_gap_m
+        elif condition.side_wall == 'right':
+            x_c = width - icfg.radius_m - condition.side_wall_gap_m
+        else:
+            x_c = 0.5 * width
+        period = width if self.scene.periodic_x else None
+        # Released from rest touching the free surface (a 10 um gap: no initial overlap).
+        y_c = resting_height(self.bed.pos, self.bed.radius, x_c, icfg.radius_m, period) + 1e-5
+        from sgi_dem.engine import IntruderBody
+
+        body = IntruderBody(x=x_c, y=y_c, theta=0.0, vx=0.0, vy=0.0, omega=0.0,
+                            mass=self.mass.mass_kg, inertia_com=self.mass.inertia_com_kg_m2,
+                            com_offset_body=self.mass.com_offset_body_m, radius=icfg.radius_m,
+                            bladder_angle=math.radians(self.scene.bladder.angle_deg),
+                            bladder_radius=self._engine_bladder_radius())
+        # threads: results are bit-identical for any count (EngineConfig.threads); 2 pays off
+        # only on idle cores, so campaigns running trials side by side keep 1 each.
+        self.engine = make_engine(self.scene, self.bed.pos, self.bed.radius, self.bed.mass,
+                                  intruder=body, threads=threads)
+        self.engine.freeze_intruder(True)
+        # The cached bed keeps positions only: contact and plate-friction histories restart
+        # at zero, so let the bed take its load again (intruder held) before anything else.
+        if not math.isfinite(settle_s) or settle_s < 0.0:
+            raise TrialError(f'settle_s = {settle_s!r} not >= 0')
+        n_settle = int(round(settle_s / self.engine.dt))
+        if n_settle:
+            self.engine.step(n_settle)
+        self.release_time_s: float | None = None
+        self._target_time = self.engine.time
+
+    # --- controls -----------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        return float(self.engine.dt)
+
+    @property
+    def sim_time_s(self) -> float:
+        return float(self.engine.time)
+
+    @property
+    def released(self) -> bool:
+        return self.release_time_s is not None
+
+    def release(self) -> float:
+        """Let the intruder go (from rest); returns the release instant (sim s)."""
+        if self.released:
+            raise TrialError(f'released twice (first at {self.release_time_s!r} s)')
+        self.engine.freeze_intruder(False)
+        self.release_time_s = self.sim_time_s
+        return self.release_time_s
+
+    def set_pump(self, duty: float) -> None:
+        """Pump duty in [0, 1] from now on (0: off)."""
+        self._bladder.set_duty(float(duty))
+
+    @property
+    def pump_duty(self) -> float:
+        return self._bladder.duty
+
+    @property
+    def bladder_radius_m(self) -> float:
+        return self._bladder.applied_radius_m
+
+    def _engine_bladder_radius(self) -> float:
+        """Radius handed to the engine (m): 0 while the bladder has never been inflated.
+
+        The latex film is a drum-head flush with the surface until the pump runs; a 0.1 mm
+        disk on the rim would only add a spurious bump (and the engine's overlap guard,
+        relative to the smaller radius, would read a grain resting there as a huge overlap).
+        """
+        b = self._bladder
+        if b.pumped_time_s <= 0.0 and b.applied_radius_m <= self.scene.bladder.radius_initial_m:
+            return 0.0
+        return b.applied_radius_m
+
+    def _bladder_changing(self) -> bool:
+        cfg = self.scene.bladder
+        b = self._bladder
+        if not b.settled:
+            return True
+        if b.duty > 0.0:
+            return b.target_radius_m < cfg.radius_max_m
+        return cfg.after_pump == 'deflate' and b.target_radius_m > cfg.radius_initial_m
+
+    def step(self, dt_out: float) -> SimState:
+        """Advance by dt_out seconds of physics (whole engine steps, no drift); return state."""
+        if not math.isfinite(dt_out) or dt_out <= 0.0:
+            raise TrialError(f'dt_out = {dt_out!r} s not a positive duration')
+        self._target_time += dt_out
+        n_left = int(round((self._target_time - self.engine.time) / self.engine.dt))
+        while n_left > 0:
+            if self._bladder_changing():
+                n = min(n_left, self.bladder_update_steps)
+                self._bladder.advance(n * self.engine.dt)
+                self.engine.set_bladder_radius(self._engine_bladder_radius())
+            else:
+                n = n_left
+            self.engine.step(n)
+            n_left -= n
+        return self.state()
+
+    def state(self) -> SimState:
+        s = self.engine.intruder_state()
+        force = np.asarray(s.force, dtype=float).reshape(-1)
+        t_rel = 0.0 if self.release_time_s is None else self.sim_time_s - self.release_time_s
+        return SimState(sim_time_s=self.sim_time_s, t_s=t_rel, released=self.released,
+                        x=float(s.x), y=float(s.y), theta=float(s.theta), vx=float(s.vx),
+                        vy=float(s.vy), omega=float(s.omega), fx=float(force[0]),
+                        fy=float(force[1]), torque=float(s.torque),
+                        bladder_torque=float(s.bladder_torque), pump_duty=self.pump_duty,
+                        bladder_radius_m=self.bladder_radius_m)
+
+
+SERIES = ('t', 'x', 'y', 'theta', 'vx', 'vy', 'omega', 'torque', 'bladder_torque',
+          'pump_duty', 'bladder_radius')
+
+
+@dataclass
+class TrialResult:
+    """Time series (from release, at the controller's sample rate) and the trial's figures."""
+
+    condition: TrialCondition
+    seed: int
+    series: dict[str, np.ndarray]
+    t0_s: float | None  # first pump-on instant after release (None: never)
+    final_rotation_deg: float  # CCW positive
+    drift_m: float  # left negative
+    z_max_m: float  # deepest penetration of the centre below its release height
+    wall_s: float
+    dt_s: float
+    n_grains: int
+    bed_from_cache: bool
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        return {'condition': asdict(self.condition), 'label': self.condition.label,
+                'seed': self.seed, 't0_s': self.t0_s,
+                'final_rotation_deg': self.final_rotation_deg, 'drift_m': self.drift_m,
+                'z_max_m': self.z_max_m, 'wall_s': self.wall_s, 'dt_s': self.dt_s,
+                'n_grains': self.n_grains, 'bed_from_cache': self.bed_from_cache,
+                **self.extra}
+
+
+def _make_rule(condition: TrialCondition, controller: Any) -> Any:
+    from sgi_common.control.config import ControllerConfig
+    from sgi_common.control.rule import ThresholdRule
+
+    if controller is None:
+        controller = ControllerConfig(mode=condition.mode,
+                                      omega_start_dps=condition.omega_start_dps,
+                                      duty=condition.duty)
+    if isinstance(controller, ControllerConfig):
+        return ThresholdRule(controller.validate())
+    return controller  # anything with arm/on_sample/on_tick/disarm (a ThresholdRule)
+
+
+def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
+              duration_s: float = 0.6, controller: Any = None, sample_rate_hz: float = 500.0,
+              bed: PreparedBed | None = None, use_cache: bool = True,
+              log: Any = None, threads: int | None = None) -> TrialResult:
+    """One simulated trial; the controller rule sees the true omega at sample_rate_hz."""
+    if not math.isfinite(duration_s) or duration_s <= 0.0:
+        raise TrialError(f'duration_s = {duration_s!r} not positive')
+    if not math.isfinite(sample_rate_hz) or not 1.0 <= sample_rate_hz <= 1e5:
+        raise TrialError(f'sample_rate_hz = {sample_rate_hz!r} not in [1, 1e5]')
+    wall_start = time.perf_counter()
+    trial = SimTrial(scene, condition, seed, bed=bed, use_cache=use_cache, log=log,
+                     threads=threads)
+    rule = _make_rule(condition, controller)
+    t_release = trial.release()
+    decision = rule.arm(release_time_s=t_release, now_s=t_release)
+    if decision.changed:
+        trial.set_pump(decision.pump_duty)
+    rows = [trial.state()]
+    t0: float | None = 0.0 if trial.pump_duty > 0.0 else None
+    n_samples = int(round(duration_s * sample_rate_hz))
+    period = 1.0 / sample_rate_hz
+    for k in range(1, n_samples + 1):
+        st = trial.step(period)
+        stamp = st.sim_time_s  # the sample's true instant (whole engine steps)
+        decision = rule.on_sample(stamp, st.omega, seq=k)
+        if decision.trigger is not None and t0 is None:
+            t0 = float(decision.trigger.t0_s)
+        tick = rule.on_tick(stamp)
+        for dec in (decision, tick):
+            if dec.changed:
+                trial.set_pump(dec.pump_duty)
+        rows.append(st)
+    rule.disarm(now_s=trial.sim_time_s)
+    series = {
+        't': np.array([r.t_s for r in rows]),
+        'x': np.array([r.x for r in rows]),
+        'y': np.array([r.y for r in rows]),
+        'theta': np.array([r.theta for r in rows]),
+        'vx': np.array([r.vx for r in rows]),
+        'vy': np.array([r.vy for r in rows]),
+        'omega': np.array([r.omega for r in rows]),
+        'torque': np.array([r.torque for r in rows]),
+        'bladder_torque': np.array([r.bladder_torque for r in rows]),
+        'pump_duty': np.array([r.pump_duty for r in rows]),
+        'bladder_radius': np.array([r.bladder_radius_m for r in rows]),
+    }
+    return TrialResult(
+        condition=condition, seed=int(seed), series=series, t0_s=t0,
+        final_rotation_deg=float(math.degrees(series['theta'][-1] - series['theta'][0])),
+        drift_m=float(series['x'][-1] - series['x'][0]),
+        z_max_m=float(series['y'][0] - np.min(series['y'])),
+        wall_s=time.perf_counter() - wall_start, dt_s=trial.dt, n_grains=trial.bed.n_grains,
+        bed_from_cache=trial.bed.from_cache,
+        extra={'bed_phi_2d': trial.bed.phi_2d, 'mass_kg': trial.mass.mass_kg,
+               'inertia_com_kg_m2': trial.mass.inertia_com_kg_m2,
+               'com_offset_body_m': list(trial.mass.com_offset_body_m)})
+
+
+def save_result(result: TrialResult, path: str) -> None:
+    """npz with the series and a JSON summary (readable without this package)."""
+    import json
+
+    np.savez(path, summary=json.dumps(result.summary()), **result.series)
