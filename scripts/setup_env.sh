@@ -9,10 +9,14 @@ venv="$top/.venv"
 ws="$top/ros_ws"
 
 pins_hash=$(sha256sum requirements.txt | cut -d' ' -f1)
-build_hash=$(find ros_ws/src -path '*/__pycache__' -prune -o \
-    \( -name package.xml -o -name setup.py -o -name setup.cfg -o -path '*/resource/*' \
-       -o -path '*/config/*' \) -type f -print | LC_ALL=C sort | xargs sha256sum | sha256sum \
-    | cut -d' ' -f1)
+# The build tree holds one symlink per module (--symlink-install), so a module added, moved
+# or removed needs a rebuild too: the module list (names, not contents) is part of the hash.
+build_hash=$( {
+    find ros_ws/src -path '*/__pycache__' -prune -o \
+        \( -name package.xml -o -name setup.py -o -name setup.cfg -o -path '*/resource/*' \
+           -o -path '*/config/*' \) -type f -print | LC_ALL=C sort | xargs sha256sum
+    find ros_ws/src -path '*/__pycache__' -prune -o -name '*.py' -type f -print | LC_ALL=C sort
+} | sha256sum | cut -d' ' -f1)
 
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$venv/.sgi_pins" 2>/dev/null)" != "$pins_hash" ]; then
     echo "[setup] creating $venv from requirements.txt" >&2
@@ -29,6 +33,9 @@ fi
 if [ ! -f "$ws/install/setup.bash" ] || [ "$(cat "$ws/.sgi_build" 2>/dev/null)" != "$build_hash" ]; then
     echo "[setup] colcon build of ros_ws" >&2
     (
+        # Two shells building the same tree at once corrupt it: take turns.
+        exec 9>"$top/.venv/.sgi_build.lock"
+        flock 9
         cd "$ws"
         # colcon's console script must run with the venv's python, the shebang of every
         # installed executable; --symlink-install keeps edits to the sources live.
