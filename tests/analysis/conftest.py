@@ -1,7 +1,7 @@
 """Bags made by the project's own trials, once per session, for the analysis tests.
 
 Each trial is the README's simulated trial (``python -m sgi_sim.graph_trial``): sim_node with
-the scripted plant (the intruder emulator's passive profile, task A's ScriptedRotation:
+the scripted plant (the intruder emulator's passive profile, sgi_bridge's ScriptedRotation:
 40 deg, ground-truth ``sim/pose``), controller_node, recorder_node and the ``trial`` runner,
 each its own process on sim time. Two trials run at a time, each pair on its own DDS domain
 (the session's, and one from 201..231, outside the 1..200 the test sessions use), so the

@@ -1,6 +1,6 @@
 """The offline analysis on bags the project's own trials made (see conftest.py).
 
-Known truth: the scripted plant is task A's ScriptedRotation (its own functions give the
+Known truth: the scripted plant is sgi_bridge's ScriptedRotation (its own functions give the
 passive rotation, the peak rate and the 70 deg/s crossing) and sim_node's ``sim/pose`` is the
 ground truth; the controller's ``controller/trigger`` is read back with the project's other
 reader (``sgi_recording.bag_reader``, mcap_ros2 over the whole file).

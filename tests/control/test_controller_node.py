@@ -229,7 +229,7 @@ def test_mode_on_pumps_at_arm_and_sigint_turns_pump_off(launcher, ros_node):
 
 def test_onboard_arms_the_real_bridge_and_agrees_with_the_device_trigger(
         launcher, ros_node, intruder_emulator):
-    """Emulated board (task A) -> real bridge_node (task B) -> controller_node, onboard."""
+    """Emulated board -> real bridge_node -> controller_node, onboard."""
     from sgi_bridge.motion import ScriptedRotation
 
     motion = ScriptedRotation()

@@ -10,7 +10,7 @@ conditions:
   - {ballast_units: 2, mode: 'off'}                          # passive
   - {ballast_units: 2, mode: threshold, omega_start_dps: 70.0}  # bladder at 70 deg/s
 sim:
-  plant: dem              # E2's DEM scene (default scene: config/scene_default.yaml)
+  plant: dem              # the DEM scene (default scene: config/scene_default.yaml)
   bed_seeds: [0, 1, 2]    # repetition r -> bed seed bed_seeds[r-1] (also the IMU noise seed)
   physics_duration_s: 0.8 # sim s of physics after the release (the intruder stops in ~0.6 s)
   trial_timeout_s: 1800   # wall s before one trial is abandoned

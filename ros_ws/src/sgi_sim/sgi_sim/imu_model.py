@@ -11,7 +11,7 @@ at ``offset_body_m`` from the centre of mass (CoM)::
     f        = a_sensor - g,  g = (0, -9.80665) m/s^2        (specific force: +1 g up at rest)
     f_body   = R(theta)^T f
 
-The counts (scale, datasheet noise, bias, rounding, int16 saturation) are task A's
+The counts (scale, datasheet noise, bias, rounding, int16 saturation) are
 :class:`sgi_bridge.mpu6050.Mpu6050Model`, the same model the device emulator uses, so the
 simulated and emulated boards cannot disagree on the sensor.
 """

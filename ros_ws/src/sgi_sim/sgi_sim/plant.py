@@ -1,8 +1,8 @@
 """The plant the simulation node drives: one interface, two implementations.
 
-* :class:`DemPlant` - the DEM scene of task E2 (:class:`sgi_dem.trial.SimTrial`): the
+* :class:`DemPlant` - the DEM scene (:class:`sgi_dem.trial.SimTrial`): the
   intruder in a prepared granular bed, the bladder growing while the pump runs.
-* :class:`ScriptedPlant` - task A's :class:`sgi_bridge.motion.ScriptedRotation` with
+* :class:`ScriptedPlant` - the bridge's :class:`sgi_bridge.motion.ScriptedRotation` with
   ``reactive=True``: a scripted stand-in (NOT physics) for the node's mechanics: the paper's
   passive rotation profile, decaying once the pump runs.
 
@@ -153,7 +153,7 @@ class ScriptedPlant:
 
 
 class DemPlant:
-    """Task E2's step-wise DEM trial (:class:`sgi_dem.trial.SimTrial`) behind the interface.
+    """The step-wise DEM trial (:class:`sgi_dem.trial.SimTrial`) behind the interface.
 
     ``trial`` is a constructed ``SimTrial`` (prepared bed, intruder held at the surface).
     SimTrial reports the disk's geometric centre in the DEM region's coordinates (floor at

@@ -18,8 +18,8 @@ Order: the beds every pending trial needs are prepared (or found in the cache) f
 timed separately; then the trials; then ``sgi_analysis`` on the campaign's bag
 folder, a summary table, and where the bags and the report are.
 
-Directory layout (resumable; the plan / finished-trial rules are D2's ``sgi_release.campaign``
-core: a trial is finished only when ``trials/<trial_id>.json`` exists and says ``outcome:
+Directory layout (resumable; the plan / finished-trial rules are the ``sgi_release.campaign``
+core's: a trial is finished only when ``trials/<trial_id>.json`` exists and says ``outcome:
 ok``)::
 
     campaign_state.json      the plan's hash (resuming another plan is refused)
@@ -456,7 +456,7 @@ PAPER_FIG4 = {
     # Methods: "when ballast-free, the device rotates nearly 10 degrees clockwise".
     (0, 'off'): ('~-10 (clockwise)', 'not in the text'),
 }
-CALIBRATED = (2, 'off')  # E2's one calibrated condition (c_plate; docs/SIMULATION.md)
+CALIBRATED = (2, 'off')  # the one condition c_plate is calibrated on (docs/SIMULATION.md)
 
 
 def log_session(out: Path, record: dict) -> None:

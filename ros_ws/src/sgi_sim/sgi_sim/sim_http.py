@@ -1,7 +1,7 @@
 """The simulation behind the firmware HTTP contract (the node's ``interface:=http``; no rclpy).
 
-Task A's :class:`~sgi_bridge.emulator.IntruderEmulator` and ``ReleaseEmulator`` run in this
-process and ARE the boards (contract, errors, ring, calibration, autonomous mode, battery);
+The device emulators :class:`~sgi_bridge.emulator.IntruderEmulator` and ``ReleaseEmulator`` run
+in this process and ARE the boards (contract, errors, ring, calibration, autonomous mode, battery);
 the simulation is their motion source. The emulator samples at host time (``time.time_ns``)
 while the plant runs in the node's worker thread, so the two are joined by a buffer:
 
@@ -152,7 +152,7 @@ class BufferedSimMotion:
 def start_boards(motion: BufferedSimMotion, rate_hz: int, gyro_fs_dps: int, accel_fs_g: int,
                  gyro_bias_dps, accel_bias_g, noise: bool, seed: int, token: str | None,
                  battery_start_v: float):
-    """Start task A's two emulators on 127.0.0.1 (ports chosen by the OS), linked in-process."""
+    """Start the two device emulators on 127.0.0.1 (ports chosen by the OS), linked in-process."""
     from sgi_bridge.emulator import (
         IntruderEmulator,
         IntruderEmulatorConfig,

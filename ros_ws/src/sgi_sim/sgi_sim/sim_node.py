@@ -2,8 +2,8 @@
 
 ``interface:=topics``: the node itself offers what the bridge and release nodes offer
 (imu/data_raw, battery, pump/duty, autonomous/*, gyro_bias, calibrate_gyro, magnet/*,
-release); ``interface:=http``: task A's device emulators run in-process, fed by the
-simulation, so the real bridge and release nodes talk HTTP to it. In both it publishes
+release); ``interface:=http``: the device emulators (sgi_bridge.emulator) run in-process, fed by
+the simulation, so the real bridge and release nodes talk HTTP to it. In both it publishes
 ``/clock`` and the ground truth (sim/pose, sim/twist, sim/torque, sim/bladder_torque,
 sim/bladder_radius). A worker thread advances the plant sample by sample (lockstep with the
 controller's ack, or paced at a real-time factor) and publishes; callbacks only queue

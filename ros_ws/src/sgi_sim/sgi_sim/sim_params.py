@@ -37,10 +37,10 @@ class ParamSpec:
 PARAMETER_SPECS: dict[str, ParamSpec] = {
     'interface': ParamSpec('topics', 'topics: play the bridge and release nodes on their '
                            'topics/services; http: serve the firmware HTTP contract '
-                           '(task A emulators) so the real bridge and release nodes run',
+                           '(the device emulators) so the real bridge and release nodes run',
                            choices=INTERFACES),
     'plant': ParamSpec('dem', 'dem: the DEM scene (sgi_dem.trial.SimTrial); scripted: '
-                       "task A's ScriptedRotation(reactive) stand-in (not physics)",
+                       "the bridge's ScriptedRotation(reactive) stand-in (not physics)",
                        choices=PLANTS),
     'time_mode': ParamSpec('lockstep', 'lockstep: the next sample waits for the ack of the '
                            'last one on lockstep_ack_topic; free: advance at '

@@ -5,7 +5,7 @@ without HTTP: counts with the calibrated gyro bias subtracted, calibration refus
 moving (gyro std > 2 deg/s), the autonomous mode evaluated on every sample (|gz| >=
 omega_start -> pump on at duty, ``triggered`` recorded; latch false -> off again below),
 pump commands refused while autonomous, battery cut-off at 6.5 V, one release per hold.
-In `http` mode none of this is used: task A's emulators are the boards.
+In `http` mode none of this is used: the device emulators (sgi_bridge.emulator) are the boards.
 """
 
 from __future__ import annotations
