@@ -81,7 +81,7 @@ def test_bed_determinism_by_seed_and_cache_hit(bed_seed1, cache_root, monkeypatc
 
 
 def test_short_trial_trigger_fires_with_the_controller_rule(bed_seed1, cache_root, monkeypatch):
-    """The pump goes on at the first sample with |omega| >= omega_start (the controller's ThresholdRule)."""
+    """The pump goes on at the first sample with |omega| >= omega_start (the controller's rule)."""
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
     scene = small_scene()
     cond = TrialCondition(ballast=3, mode='threshold', omega_start_dps=3.0)
