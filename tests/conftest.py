@@ -21,3 +21,44 @@ pytest_plugins = [
     'fixtures.processes',
     'fixtures.ros',
 ]
+
+
+# Fixtures that start ROS nodes or processes (in this process or as children): a test that
+# uses one is a graph test, whatever it is marked.
+GRAPH_FIXTURES = frozenset({
+    'launcher', 'ros_node', 'lab_graph', 'emulator_process', 'bridge_rig', 'analysis_bags'})
+
+
+def pytest_configure(config) -> None:
+    # The markers are declared in pyproject.toml; this guards a run that does not read it.
+    for line in ('unit: no ROS node and no child process; the whole set runs in about a minute',
+                 'graph: starts ROS nodes or processes (real rclpy, real executables)',
+                 'ros: starts real rclpy nodes (in this process or as separate processes)',
+                 'slow: takes more than about 20 s'):
+        config.addinivalue_line('markers', line)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Classify every test as ``unit`` or ``graph`` so ``-m unit`` / ``-m graph`` select them.
+
+    A test is ``graph`` when it is marked ``graph`` or ``ros`` or uses a fixture of
+    :data:`GRAPH_FIXTURES`; ``unit`` when it is neither graph nor ``slow``. An explicit
+    ``unit`` marker on a test that is graph or slow is a collection error, so the explicit
+    markers cannot drift from what the tests do.
+    """
+    import pytest
+
+    wrong = []
+    for item in items:
+        names = {mark.name for mark in item.iter_markers()}
+        fixtures = GRAPH_FIXTURES.intersection(getattr(item, 'fixturenames', ()))
+        graph = bool({'graph', 'ros'} & names or fixtures)
+        if 'unit' in names and (graph or 'slow' in names):
+            why = sorted(fixtures) or sorted({'graph', 'ros', 'slow'} & names)
+            wrong.append(f'{item.nodeid}: marked unit but {", ".join(why)}')
+        if graph and 'graph' not in names:
+            item.add_marker(pytest.mark.graph)
+        if not graph and 'slow' not in names and 'unit' not in names:
+            item.add_marker(pytest.mark.unit)
+    if wrong:
+        raise pytest.UsageError('explicit markers contradict the tests:\n  ' + '\n  '.join(wrong))
