@@ -8,6 +8,7 @@ import signal
 import threading
 
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -57,7 +58,7 @@ class ControllerHarness:
         self._append(self.pump, float(msg.data))
 
     def call(self, client, request, timeout: float = 10.0):
-        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+        assert client.wait_for_service(timeout_sec=scaled(timeout)), client.srv_name
         future = client.call_async(request)
         assert wait_until(future.done, timeout), f'{client.srv_name} did not answer'
         return future.result()

@@ -8,6 +8,7 @@ import time
 
 from builtin_interfaces.msg import Time
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
@@ -55,8 +56,8 @@ class RecorderDriver:
         self.status = json.loads(msg.data)
 
     def wait_ready(self, timeout: float = 30.0) -> None:
-        assert self.start_client.wait_for_service(timeout_sec=timeout), 'no recorder/start'
-        assert self.stop_client.wait_for_service(timeout_sec=timeout), 'no recorder/stop'
+        assert self.start_client.wait_for_service(timeout_sec=scaled(timeout)), 'no recorder/start'
+        assert self.stop_client.wait_for_service(timeout_sec=scaled(timeout)), 'no recorder/stop'
         assert wait_until(lambda: self.status is not None, timeout), 'no recorder/status'
 
     def wait_subscribed(self, publisher, timeout: float = 30.0) -> None:
