@@ -14,6 +14,8 @@ the test is fast and names every violation with its file and line:
    both the CLI and the importer use.
 4. No import cycles between modules (imports inside ``if TYPE_CHECKING:`` do not count; an
    import inside a function does, since it is still a dependency of the module).
+5. Packages are layered (:data:`LAYERS`): a package imports only packages of lower layers,
+   so the packages of one layer are independent of each other.
 
 Tests are not scanned: they may import anything, CLIs included.
 """
@@ -30,6 +32,13 @@ pytestmark = pytest.mark.unit
 
 SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
 ROS_FREE_PACKAGES = ('sgi_dem', 'sgi_analysis')
+# The package layers of docs/architecture.md, bottom first.
+LAYERS = (
+    ('sgi_common',),
+    ('sgi_dem', 'sgi_recording', 'sgi_analysis', 'sgi_bridge', 'sgi_control'),
+    ('sgi_release',),
+    ('sgi_sim',),
+)
 COMMON = 'sgi_common'
 COMMON_ROS = 'sgi_common.ros'
 # Top-level names of ROS 2 Python packages (besides every *_msgs / *_srvs package).
@@ -334,3 +343,18 @@ def test_the_cycle_finder_finds_a_cycle():
         assert import_cycles() == [['a', 'b', 'c']]
     finally:
         GRAPH, MODULES = saved
+
+
+def test_packages_import_only_lower_layers():
+    layer_of = {package: n for n, layer in enumerate(LAYERS) for package in layer}
+    packages = {module.split('.')[0] for module in MODULES}
+    assert packages <= set(layer_of), f'packages without a layer: {packages - set(layer_of)}'
+    violations = []
+    for imps in GRAPH.values():
+        for imp in imps:
+            source, target = imp.importer.split('.')[0], imp.target.split('.')[0]
+            if imp.workspace and source != target and layer_of[target] >= layer_of[source]:
+                violations.append(f'{_where(imp)} {imp.importer} imports {imp.target} '
+                                  f'({source}: layer {layer_of[source]}, {target}: layer '
+                                  f'{layer_of[target]})')
+    _report(violations, 'a package imports only packages of lower layers')
