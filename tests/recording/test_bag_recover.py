@@ -109,3 +109,47 @@ def test_foreign_and_missing_files_fail_clearly(tmp_path, capsys):
     assert 'not an MCAP file' in result.stderr
     assert main([str(tmp_path / 'missing')]) == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+def _foreign_mcap(path: Path, profile: str, schema_name: str, schema_encoding: str,
+                  message_encoding: str, with_schema: bool = True) -> Path:
+    """A valid MCAP file that is not a ros2 bag (another tool's), with a metadata record
+    first, so the recovery has started writing when it meets the foreign channel."""
+    from mcap.writer import Writer
+
+    with open(path, 'wb') as stream:
+        writer = Writer(stream)
+        writer.start(profile=profile, library='someone-else')
+        writer.add_metadata('weather_station', {'site': 'roof'})
+        schema = writer.register_schema(schema_name, schema_encoding, b'{"type": "object"}') \
+            if with_schema else 0
+        channel = writer.register_channel('/weather', message_encoding, schema)
+        for i in range(20):
+            writer.add_message(channel, log_time=i, publish_time=i, data=b'{"t": %d}' % i)
+        writer.finish()
+    return path
+
+
+@pytest.mark.parametrize('kind, args, reason', [
+    ('json_profile', ('', 'Temp', 'jsonschema', 'json'), "MCAP profile '', not ros2"),
+    ('json_messages', ('ros2', 'Temp', 'jsonschema', 'json'),
+     "topic '/weather' has message encoding 'json', not cdr"),
+    ('no_schema', ('ros2', '', '', 'cdr', False), "topic '/weather' has no schema"),
+    ('jsonschema', ('ros2', 'pkg/msg/Temp', 'jsonschema', 'cdr'),
+     "topic '/weather' has schema encoding 'jsonschema'"),
+    ('bad_type_name', ('ros2', 'Temp', 'ros2msg', 'cdr'),
+     "topic '/weather' has schema 'Temp'"),
+])
+def test_a_foreign_valid_mcap_fails_with_one_line_and_leaves_nothing(tmp_path, kind, args,
+                                                                     reason):
+    foreign = _foreign_mcap(tmp_path / f'{kind}.mcap', *args)
+    with pytest.raises(BagRecoveryError, match=reason):
+        recover(foreign)
+    tool = executable('sgi_recording', 'bag_recover')
+    result = subprocess.run([str(tool), str(foreign)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.splitlines()  # one line, no traceback
+    assert line.startswith(f'bag_recover: {foreign} ') and reason in line, line
+    assert result.stdout == ''
+    assert sorted(p.name for p in tmp_path.iterdir()) == [foreign.name]  # nothing written

@@ -11,7 +11,8 @@ CLI (console script ``bag_recover``)::
     bag_recover PATH [--output DIR]
 
 PATH is a bag directory or one ``.mcap`` file. Exit status 0 when something was recovered,
-2 on a foreign or unreadable file.
+2 on a foreign or unreadable file: not MCAP, another profile, or a ros2-profile file whose
+channels are not cdr messages with a ros2 schema (nothing is written then).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import argparse
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+import shutil
 import struct
 import sys
 from typing import BinaryIO
@@ -29,10 +31,13 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metad
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 import zstandard
 
-from .bag_writer import BagError, BagWriter
+from .bag_writer import BagError, BagMetadataError, BagWriter
+from .msg_definitions import MessageDefinitionError
 
 # Metadata records the writer regenerates itself rather than copying stale ones.
 _REGENERATED_METADATA = {'rosbag2'}
+# Schema encodings rosbag2's MCAP storage writes (.msg text, or IDL for IDL-only types).
+ROS2_SCHEMA_ENCODINGS = frozenset({'ros2msg', 'ros2idl'})
 
 
 class BagRecoveryError(BagError):
@@ -136,9 +141,16 @@ def recover(path: Path | str, output: Path | str | None = None) -> RecoveryRepor
     output = Path(output)
     report = RecoveryReport(source=path, output=output)
     writer: BagWriter | None = None
+    holder: list[BagWriter] = []  # the writer as soon as one is made, even if a file fails
     try:
         for mcap_file in files:
-            writer = _recover_file(mcap_file, output, writer, report)
+            writer = _recover_file(mcap_file, output, writer, report, holder)
+    except BagRecoveryError:
+        # Not a bag this tool can copy: leave nothing behind but the source.
+        if holder:
+            holder[0].abort()
+            shutil.rmtree(holder[0].path)
+        raise
     finally:
         if writer is not None and not writer.closed:
             writer.close()
@@ -148,7 +160,7 @@ def recover(path: Path | str, output: Path | str | None = None) -> RecoveryRepor
 
 
 def _recover_file(mcap_file: Path, output: Path, writer: BagWriter | None,
-                  report: RecoveryReport) -> BagWriter | None:
+                  report: RecoveryReport, holder: list[BagWriter]) -> BagWriter | None:
     report.bytes_total += mcap_file.stat().st_size
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -159,6 +171,7 @@ def _recover_file(mcap_file: Path, output: Path, writer: BagWriter | None,
         nonlocal writer
         if writer is None:
             writer = BagWriter(output)
+            holder.append(writer)
         return writer
 
     def add_channel(channel: Channel) -> None:
@@ -167,12 +180,20 @@ def _recover_file(mcap_file: Path, output: Path, writer: BagWriter | None,
     def topic_for(channel_id: int) -> str:
         if channel_id in topic_of_channel:
             return topic_of_channel[channel_id]
-        channel = channels[channel_id]
-        schema = schemas[channel.schema_id]
-        ensure_writer().add_topic(
-            channel.topic, schema.name, channel.metadata.get('offered_qos_profiles', ''),
-            definition=schema.data.decode('utf-8'), schema_encoding=schema.encoding,
-            type_hash=channel.metadata.get('topic_type_hash', ''))
+        channel = channels.get(channel_id)
+        if channel is None:
+            raise BagRecoveryError(
+                f'{mcap_file} has a message on channel {channel_id}, which it never defines')
+        schema = _ros2_schema(mcap_file, channel, schemas)
+        try:
+            ensure_writer().add_topic(
+                channel.topic, schema.name, channel.metadata.get('offered_qos_profiles', ''),
+                definition=schema.data.decode('utf-8'), schema_encoding=schema.encoding,
+                type_hash=channel.metadata.get('topic_type_hash', ''))
+        except (MessageDefinitionError, BagMetadataError, UnicodeDecodeError) as err:
+            raise BagRecoveryError(
+                f'{mcap_file} is not a ros2 bag: topic {channel.topic!r} has schema '
+                f'{schema.name!r} ({err})') from err
         topic_of_channel[channel_id] = channel.topic
         return channel.topic
 
@@ -232,6 +253,24 @@ def _recover_file(mcap_file: Path, output: Path, writer: BagWriter | None,
     if not report.was_complete:
         report.bytes_unreadable += mcap_file.stat().st_size - consumed
     return writer
+
+
+def _ros2_schema(mcap_file: Path, channel: Channel, schemas: dict[int, Schema]) -> Schema:
+    """The channel's schema, if the channel is a ros2 one (cdr messages, a .msg schema)."""
+    if channel.message_encoding != 'cdr':
+        raise BagRecoveryError(
+            f'{mcap_file} is not a ros2 bag: topic {channel.topic!r} has message encoding '
+            f'{channel.message_encoding!r}, not cdr')
+    schema = schemas.get(channel.schema_id)
+    if schema is None:
+        raise BagRecoveryError(
+            f'{mcap_file} is not a ros2 bag: topic {channel.topic!r} has no schema '
+            f'(schema id {channel.schema_id})')
+    if schema.encoding not in ROS2_SCHEMA_ENCODINGS:
+        raise BagRecoveryError(
+            f'{mcap_file} is not a ros2 bag: topic {channel.topic!r} has schema encoding '
+            f'{schema.encoding!r}, not one of {sorted(ROS2_SCHEMA_ENCODINGS)}')
+    return schema
 
 
 def _take(record: Schema | Channel | Message, schemas: dict[int, Schema], add_channel,
