@@ -4,10 +4,11 @@ from dataclasses import asdict
 from pathlib import Path
 
 import pytest
+from sgi_common.condition import SideWall
 from sgi_release.errors import TrialConfigError
 from sgi_release.interlocks import RELEASE_PARAMETERS, parameter_problem
 from sgi_release.trial import TrialConfig
-from sgi_release.trial_cli import load_trial_config, parse
+from sgi_release.trial_config import load_trial_config, parse
 import yaml
 
 CONFIG = Path(__file__).resolve().parents[2] / 'ros_ws/src/sgi_release/config'
@@ -37,7 +38,12 @@ def test_flags_override_the_config_file(tmp_path):
     ns, condition, config = parse(['--config', str(path), '--timeout-s', '7', '--mode', 'on',
                                    '--side-wall', '--trial-id', 'x'])
     assert config.timeout_s == 7.0 and config.settle_time_s == 0.5
-    assert condition.mode == 'on' and condition.side_wall is True and ns.trial_id == 'x'
+    # A bare --side-wall is the left wall (the flag was a bool before walls had a side).
+    assert condition.mode == 'on' and condition.side_wall is SideWall.LEFT and ns.trial_id == 'x'
+    _ns, condition, _config = parse(['--side-wall', 'right'])
+    assert condition.side_wall is SideWall.RIGHT
+    _ns, condition, _config = parse([])
+    assert condition.side_wall is SideWall.NONE
 
 
 @pytest.mark.parametrize('argv, match', [

@@ -4,8 +4,9 @@ import json
 import math
 
 import pytest
+from sgi_common.condition import ConditionError, TrialCondition
 from sgi_release.errors import TrialConfigError, TrialStateError
-from sgi_release.trial import Step, Trial, TrialCondition, TrialConfig
+from sgi_release.trial import Step, Trial, TrialConfig, check_rig_limits, lab_condition
 
 RELEASE_NS = 100_000_000_000  # the release instant on the node clock
 
@@ -328,8 +329,19 @@ def test_cannot_start_twice():
     {'mode': 'sometimes'}, {'placement': 'cloud'}, {'omega_start_dps': float('nan')},
     {'omega_start_dps': -3.0}, {'ballast_units': 7}, {'side_wall': 'yes'}])
 def test_bad_conditions_rejected_with_the_value(kwargs):
+    # The condition itself refuses what no trial can be; the rig's check what it cannot
+    # carry (7 ballast units: the model goes to 10, the rig to 3).
+    with pytest.raises((ConditionError, TrialConfigError),
+                       match=repr(next(iter(kwargs.values())))[:6]):
+        check_rig_limits(TrialCondition(**kwargs).validate())
     with pytest.raises(TrialConfigError, match=repr(next(iter(kwargs.values())))[:6]):
-        TrialCondition(**kwargs).validate()
+        lab_condition(**kwargs)
+
+
+def test_the_trial_refuses_more_ballast_than_the_rig_carries():
+    condition = TrialCondition(ballast_units=4)  # a valid simulated condition
+    with pytest.raises(TrialConfigError, match='ballast_units must be 0..3'):
+        Trial(condition, FakeActions(), lambda: 0.0)
 
 
 @pytest.mark.parametrize('kwargs', [

@@ -64,6 +64,8 @@ def _end(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
+@pytest.mark.graph
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_parallel_campaign_resumes_after_a_kill_without_redoing_or_losing_a_trial(tmp_path):
     out = tmp_path / 'campaign'
@@ -172,7 +174,7 @@ def test_side_wall_conditions_and_the_trial_block_reach_every_command_line(tmp_p
     """Campaign -> graph_trial's argv -> sim_node's parameters and the runner's arguments
     (parsed by the runner's own parser): the wall side/gap, the condition metadata and the
     trial settings all arrive."""
-    from sgi_release.trial_cli import parse as parse_runner_args
+    from sgi_release.trial_config import parse as parse_runner_args
     from sgi_sim import graph_trial
     from sgi_sim.sim_campaign import CampaignRun, bed_seeds_needed
 

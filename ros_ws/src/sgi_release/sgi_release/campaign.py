@@ -22,11 +22,13 @@ import math
 import os
 from pathlib import Path
 
+from sgi_common.condition import SideWall, TrialCondition
+from sgi_common.side_wall import DEFAULT_GAP_M
 import yaml
 
 from sgi_release.errors import CampaignConfigError, CampaignStateError, SgiReleaseError
 from sgi_release.summary import read_summary_json
-from sgi_release.trial import TrialCondition, TrialConfig
+from sgi_release.trial import TrialConfig, lab_condition
 
 STATE_FILE = 'campaign_state.json'
 TRIALS_DIR = 'trials'
@@ -65,8 +67,15 @@ def load_campaign(path: Path) -> CampaignPlan:
     return parse_campaign(data, source=str(path))
 
 
-def parse_campaign(data: object, source: str = '<campaign>') -> CampaignPlan:
-    """Validate a campaign mapping; a list of ``omega_start_dps`` expands to conditions."""
+def parse_campaign(data: object, source: str = '<campaign>',
+                   wall: SideWall = SideWall.LEFT,
+                   wall_gap_m: float = DEFAULT_GAP_M) -> CampaignPlan:
+    """Validate a campaign mapping; a list of ``omega_start_dps`` expands to conditions.
+
+    A condition's ``side_wall`` is ``none``, ``left`` or ``right``; ``true`` (a campaign file
+    from before walls had a side) means ``wall``. Every walled condition is released
+    ``wall_gap_m`` (m, rim to wall) from its wall.
+    """
     if not isinstance(data, dict):
         raise CampaignConfigError(f'{source}: top level must be a mapping, got {data!r:.80}')
     unknown = set(data) - _TOP_KEYS
@@ -96,9 +105,13 @@ def parse_campaign(data: object, source: str = '<campaign>') -> CampaignPlan:
         omegas = entry.get('omega_start_dps', 70.0)
         for omega in omegas if isinstance(omegas, list) else [omegas]:
             fields = {'placement': default_placement, **entry, 'omega_start_dps': omega}
+            if fields.get('side_wall') is True:
+                fields['side_wall'] = wall
+            if fields.get('side_wall') not in (None, False, SideWall.NONE, 'none'):
+                fields['side_wall_gap_m'] = wall_gap_m
             try:
-                conditions.append(TrialCondition(**fields).validate())
-            except (TypeError, SgiReleaseError) as exc:
+                conditions.append(lab_condition(**fields))
+            except SgiReleaseError as exc:
                 raise CampaignConfigError(f'{source}: condition {number}: {exc}') from exc
     labels = [c.label() for c in conditions]
     duplicates = sorted({x for x in labels if labels.count(x) > 1})
@@ -127,9 +140,27 @@ def plan_trials(plan: CampaignPlan) -> list[PlannedTrial]:
 
 def plan_hash(plan: CampaignPlan) -> str:
     """Identity of the trial list (ids and conditions), to refuse resuming another plan."""
-    text = json.dumps([[t.trial_id, t.condition.to_dict()] for t in plan_trials(plan)],
+    text = json.dumps([[t.trial_id, _identity(t.condition)] for t in plan_trials(plan)],
                       sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _identity(condition: TrialCondition) -> dict:
+    """What a plan's hash covers of a condition.
+
+    The fields a campaign file sets, in the form they had before walls had a side (a bool,
+    a left wall being ``true``) and before the duty was a condition field: a campaign
+    directory started then is resumed by the same file. A right wall and a duty below 1
+    enter as themselves. The gap is the campaign's setting, not part of the trial list.
+    """
+    identity = {'ballast_units': condition.ballast_units, 'mode': condition.mode.value,
+                'omega_start_dps': condition.omega_start_dps,
+                'placement': condition.placement.value,
+                'side_wall': (condition.side_wall.value if condition.side_wall is SideWall.RIGHT
+                              else condition.side_wall is SideWall.LEFT)}
+    if condition.duty != 1.0:
+        identity['duty'] = condition.duty
+    return identity
 
 
 @dataclass(slots=True)
@@ -139,7 +170,7 @@ class CampaignState:
     plan_hash: str
     trials_on_battery: int = 0
     ballast_units: int | None = None
-    side_wall: bool | None = None
+    side_wall: str | None = None  # the SideWall the release point is set up for
     last_battery_v: float | None = None
     battery_swaps: int = 0
 
@@ -175,6 +206,8 @@ def load_state(campaign_dir: Path, plan: CampaignPlan) -> CampaignState:
     try:
         data = json.loads(path.read_text())
         state = CampaignState(**data)
+        if state.side_wall is not None:  # a bool in state files from before walls had a side
+            state.side_wall = SideWall.parse(state.side_wall).value
     except (OSError, ValueError, TypeError) as exc:
         raise CampaignStateError(f'unreadable campaign state {path}: {exc}') from exc
     if state.plan_hash != wanted:
@@ -212,9 +245,10 @@ def manual_steps(trial: PlannedTrial, state: CampaignState, plan: CampaignPlan
     if state.ballast_units != c.ballast_units:
         steps.append(ManualStep('ballast', f'Set the ballast to {c.ballast_units} unit(s) of '
                                 '21.64 g on the left half'))
-    if state.side_wall != c.side_wall:
-        steps.append(ManualStep('side_wall', 'Move the release point next to the side wall'
-                                if c.side_wall else 'Move the release point to the cell centre'))
+    if state.side_wall != c.side_wall.value:
+        steps.append(ManualStep('side_wall', f'Move the release point next to the '
+                                f'{c.side_wall.value} side wall' if c.side_wall.present
+                                else 'Move the release point to the cell centre'))
     steps.append(ManualStep('refill', 'Refill the bed (funnel protocol, ~40 cm), hang the '
                             'intruder on the magnet, keep it still'))
     return steps
@@ -231,7 +265,7 @@ def apply_manual_steps(state: CampaignState, trial: PlannedTrial,
         elif step.kind == 'ballast':
             state.ballast_units = trial.condition.ballast_units
         elif step.kind == 'side_wall':
-            state.side_wall = trial.condition.side_wall
+            state.side_wall = trial.condition.side_wall.value
 
 
 def record_trial(state: CampaignState, summary: dict) -> None:

@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-import signal
-import subprocess
 import sys
 import time
+
+from sgi_common.process import Supervised
 
 from sgi_release.campaign import Campaign, PlannedTrial, load_campaign, plan_trials
 from sgi_release.errors import SgiReleaseError
 from sgi_release.summary import read_summary_json
+from sgi_release.trial import TrialConfig
+from sgi_release.trial_config import condition_args
 
 TRIAL_GRACE_S = 30.0  # a trial's cleanup after SIGINT: disarm + stop bag, a few seconds
 
@@ -37,11 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def trial_argv(trial: PlannedTrial, summary_path: Path, plan_trial_config, ns) -> list[str]:
-    c, t = trial.condition, plan_trial_config
-    argv = [sys.executable, '-m', 'sgi_release.trial_cli',
-            '--ballast', str(c.ballast_units), '--mode', c.mode,
-            '--omega-start-dps', repr(c.omega_start_dps), '--placement', c.placement,
+def trial_argv(trial: PlannedTrial, summary_path: Path, plan_trial_config: TrialConfig,
+               ns: argparse.Namespace) -> list[str]:
+    """The ``trial`` process of one planned trial: its condition, the plan's settings."""
+    t = plan_trial_config
+    return [sys.executable, '-m', 'sgi_release.trial_cli', *condition_args(trial.condition),
             '--output-dir', str(summary_path.parent), '--summary-path', str(summary_path),
             '--trial-id', trial.trial_id, '--settle-omega-dps', repr(t.settle_omega_dps),
             '--settle-time-s', repr(t.settle_time_s), '--timeout-s', repr(t.timeout_s),
@@ -52,9 +54,6 @@ def trial_argv(trial: PlannedTrial, summary_path: Path, plan_trial_config, ns) -
             '--calibrate-timeout-s', repr(t.calibrate_timeout_s),
             '--calibrate-retry-s', repr(t.calibrate_retry_s),
             '--controller-node', ns.controller_node]
-    if c.side_wall:
-        argv.append('--side-wall')
-    return argv
 
 
 def main(args: list[str] | None = None) -> None:
@@ -70,16 +69,14 @@ def main(args: list[str] | None = None) -> None:
         sys.exit(0)
 
     def run_trial(trial: PlannedTrial, summary_path: Path) -> dict:
-        child = subprocess.Popen(trial_argv(trial, summary_path, plan.trial, ns),
-                                 start_new_session=True)
+        # Its own session: a terminal Ctrl-C reaches only us; we forward one SIGINT. The
+        # trial shares our terminal (its progress and summary lines are the operator's).
+        child = Supervised.start(trial_argv(trial, summary_path, plan.trial, ns),
+                                 name=trial.trial_id, new_session=True, stdin_devnull=False)
         try:
             code = child.wait()
         except KeyboardInterrupt:
-            child.send_signal(signal.SIGINT)
-            try:
-                child.wait(timeout=TRIAL_GRACE_S)
-            except subprocess.TimeoutExpired:
-                child.kill()
+            child.stop(grace_s=TRIAL_GRACE_S)
             raise
         try:
             return read_summary_json(summary_path)

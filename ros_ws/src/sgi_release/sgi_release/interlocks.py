@@ -29,8 +29,9 @@ Times are integer nanoseconds of the node's clock.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import math
+
+from sgi_common.records import GyroBias, RecordError, RecorderStatus
 
 from sgi_release.errors import InterlockRefused, TrialConfigError
 
@@ -72,21 +73,19 @@ class GyroBiasRecord:
 def parse_gyro_bias(text: str) -> GyroBiasRecord:
     """Parse the bridge's ``gyro_bias`` JSON (``{"boot_id", "bias_counts", "stamp_ns"}``)."""
     try:
-        record = json.loads(text)
-        return GyroBiasRecord(str(record['boot_id']), int(record['stamp_ns']))
-    except (ValueError, KeyError, TypeError) as exc:
-        raise InterlockRefused(GYRO, f'unreadable gyro_bias record {text[:120]!r}') from exc
+        record = GyroBias.from_json(text)
+    except RecordError as exc:
+        raise InterlockRefused(GYRO, f'unreadable gyro_bias record {text[:120]!r}: '
+                               f'{exc}') from exc
+    return GyroBiasRecord(record.boot_id, record.stamp_ns)
 
 
 def parse_recorder_status(text: str) -> bool | None:
     """``recording`` from a ``recorder/status`` JSON; None if absent or unreadable."""
     try:
-        status = json.loads(text)
-    except ValueError:
+        return RecorderStatus.from_json(text).recording
+    except RecordError:
         return None
-    if not isinstance(status, dict) or not isinstance(status.get('recording'), bool):
-        return None
-    return status['recording']
 
 
 class ReleaseInterlocks:
@@ -200,46 +199,3 @@ class ReleaseInterlocks:
             if others:
                 reason += ' (also ' + '; '.join(str(r) for r in others) + ')'
             raise InterlockRefused(first.interlock, reason)
-
-
-# Release-node parameters: name -> (default, description with unit, (min, max) or None).
-RELEASE_PARAMETERS: dict[str, tuple[object, str, tuple[float, float] | None]] = {
-    'device_url': ('http://127.0.0.1:8081', 'release board base URL (http:// or https://)',
-                   None),
-    'token': ('', 'bearer token of the release board; empty: none (never logged)', None),
-    'request_timeout_s': (0.5, 'timeout of one HTTP request to the release board, s',
-                          (0.01, 10.0)),
-    'imu_silence_timeout_s': (0.5, 'refuse a release when no imu/data_raw for this long, s',
-                              (0.001, 60.0)),
-    'recorder_status_timeout_s': (3.0, 'a recorder/status older than this does not count, s',
-                                  (0.1, 600.0)),
-    'require_magnet_holding': (True, 'refuse a release without a magnet/hold before it', None),
-    'require_imu': (True, 'refuse a release while the IMU is silent', None),
-    'require_gyro_calibration': (True, 'refuse a release without a gyro calibration after '
-                                 'the last hold (same intruder boot_id)', None),
-    'require_recording': (True, 'refuse a release while the recorder is not recording', None),
-    'diagnostics_period_s': (1.0, 'period of /diagnostics and of the board health check, s',
-                             (0.05, 60.0)),
-}
-
-
-def parameter_problem(name: str, value: object) -> str | None:
-    """Why ``value`` is not acceptable for release-node parameter ``name`` (None: fine)."""
-    if name not in RELEASE_PARAMETERS:
-        return None
-    default, _description, bounds = RELEASE_PARAMETERS[name]
-    if isinstance(default, bool):
-        return None if isinstance(value, bool) else f'{name} must be a bool, got {value!r}'
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            return f'{name} must be a string, got {value!r}'
-        if name == 'device_url' and not value.startswith(('http://', 'https://')):
-            return f'device_url must start with http:// or https://, got {value!r}'
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value):
-        return f'{name} must be a finite number, got {value!r}'
-    low, high = bounds
-    if not low <= value <= high:
-        return f'{name} must be in [{low}, {high}], got {value!r}'
-    return None

@@ -23,17 +23,18 @@ cleanup.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from enum import StrEnum
-import json
 import math
 from typing import Protocol
+
+from sgi_common.condition import ConditionError, Placement, TrialCondition
+from sgi_common.records import RecordError, ReleaseReply, condition_record
 
 from sgi_release.errors import TrialConfigError, TrialStateError
 from sgi_release.summary import TrialSummary, motion_summary
 
-MODES = ('off', 'threshold', 'on')
-PLACEMENTS = ('onboard', 'offboard')
+RIG_BALLAST_UNITS_MAX = 3  # ballast units of 21.64 g the rig's intruder can carry
 
 Done = Callable[[bool, str], None]
 # Wall-clock grace beyond the at-rest timeout before a silent IMU stream ends the wait, s.
@@ -65,41 +66,27 @@ def _finite(name: str, value: float, low: float, high: float) -> float:
     return float(value)
 
 
-@dataclass(frozen=True, slots=True)
-class TrialCondition:
-    """The experimental condition of one trial (what the paper varies)."""
+def check_rig_limits(condition: TrialCondition) -> TrialCondition:
+    """Return ``condition`` if the rig can run it; else TrialConfigError naming the value.
 
-    ballast_units: int = 2          # 21.64 g each, on the left half
-    mode: str = 'threshold'         # off | threshold | on (bladder from the start)
-    omega_start_dps: float = 70.0   # |omega|_start, deg/s
-    placement: str = 'offboard'     # where the rule runs: onboard (firmware) | offboard (PC)
-    side_wall: bool = False         # released next to a vertical wall
+    The model accepts up to ``sgi_common.condition.BALLAST_UNITS_MAX`` ballast units; the
+    rig's intruder carries at most :data:`RIG_BALLAST_UNITS_MAX`.
+    """
+    if condition.ballast_units > RIG_BALLAST_UNITS_MAX:
+        raise TrialConfigError(f'ballast_units must be 0..{RIG_BALLAST_UNITS_MAX} (the rig), '
+                               f'got {condition.ballast_units!r}')
+    return condition
 
-    def validate(self) -> TrialCondition:
-        if isinstance(self.ballast_units, bool) or not isinstance(self.ballast_units, int) \
-                or not 0 <= self.ballast_units <= 3:
-            raise TrialConfigError(f'ballast_units must be 0..3, got {self.ballast_units!r}')
-        if self.mode not in MODES:
-            raise TrialConfigError(f'mode must be one of {MODES}, got {self.mode!r}')
-        if self.placement not in PLACEMENTS:
-            raise TrialConfigError(
-                f'placement must be one of {PLACEMENTS}, got {self.placement!r}')
-        _finite('omega_start_dps', self.omega_start_dps, 0.0, 2000.0)
-        if not isinstance(self.side_wall, bool):
-            raise TrialConfigError(f'side_wall must be a bool, got {self.side_wall!r}')
-        return self
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def label(self) -> str:
-        """Short stable name, e.g. ``b2-threshold-70-offboard``, ``b1-off-wall``."""
-        text = f'b{self.ballast_units}-{self.mode}'
-        if self.mode == 'threshold':
-            text += f'-{self.omega_start_dps:g}'
-        if self.mode != 'off':
-            text += f'-{self.placement}'
-        return text + ('-wall' if self.side_wall else '')
+def lab_condition(**fields: object) -> TrialCondition:
+    """A TrialCondition the rig can run, from its fields; TrialConfigError names a bad one."""
+    try:
+        condition = TrialCondition(**fields)
+    except ConditionError as exc:
+        raise TrialConfigError(str(exc)) from exc
+    except TypeError as exc:  # an unknown field name
+        raise TrialConfigError(f'not a trial condition: {exc}') from exc
+    return check_rig_limits(condition)
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,7 +168,7 @@ class Trial:
 
     def __init__(self, condition: TrialCondition, actions: Actions, clock_s: Callable[[], float],
                  config: TrialConfig | None = None, trial_id: str = 'trial') -> None:
-        self.condition = condition.validate()
+        self.condition = check_rig_limits(condition)
         self.config = (config or TrialConfig()).validate()
         self.trial_id = trial_id
         self._actions = actions
@@ -404,12 +391,11 @@ class Trial:
 
     def _parse_release(self, message: str) -> str | None:
         try:
-            record = json.loads(message)
-            self.release_stamp_ns = int(record['stamp_ns'])
-            t_us = record.get('t_us')
-            self.release_device_t_us = None if t_us is None else int(t_us)
-        except (ValueError, KeyError, TypeError):
-            return f'release reply is not {{"stamp_ns", "t_us"}} JSON: {message[:120]!r}'
+            reply = ReleaseReply.from_json(message)
+        except RecordError as exc:
+            return f'release reply is not {{"stamp_ns", "t_us"}} JSON: {message[:120]!r} ({exc})'
+        self.release_stamp_ns = reply.stamp_ns
+        self.release_device_t_us = reply.t_us
         return None
 
     def _fail(self, step: Step, reason: str) -> None:
@@ -464,10 +450,7 @@ class Trial:
             self._enter(Step.WRITE_SUMMARY)
 
     def _condition_record(self) -> dict[str, str]:
-        record = {'name': 'trial_condition', 'trial_id': self.trial_id}
-        for key, value in self.condition.to_dict().items():
-            record[key] = json.dumps(value) if not isinstance(value, str) else value
-        return record
+        return condition_record(self.trial_id, self.condition).to_record()
 
     def _build_summary(self) -> TrialSummary:
         summary = TrialSummary(
@@ -505,7 +488,7 @@ class Trial:
             return None
         current = [r for r in self._triggers
                    if isinstance(r.get('stamp_ns'), (int, float)) and r['stamp_ns'] >= release_ns]
-        wanted = ('device', 'bridge') if self.condition.placement == 'onboard' \
+        wanted = ('device', 'bridge') if self.condition.placement is Placement.ONBOARD \
             else ('controller',)
         for source in wanted:
             for record in current:

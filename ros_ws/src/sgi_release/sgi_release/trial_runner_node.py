@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-import json
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -24,12 +23,21 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import BatteryState, Imu
+from sgi_common.condition import TrialCondition
+from sgi_common.records import (
+    ControllerTrigger,
+    DeviceTrigger,
+    MetadataRecord,
+    RecordError,
+    RecorderStatus,
+    TrialEvent,
+)
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sgi_release.errors import SummaryError
 from sgi_release.summary import TrialSummary, imu_stamp_and_omega_z, write_summary_json
-from sgi_release.trial import Done, Trial, TrialCondition, TrialConfig
+from sgi_release.trial import Done, Trial, TrialConfig
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -121,35 +129,34 @@ class TrialRunnerNode(Node):
 
     def _on_trigger(self, msg: String) -> None:
         try:
-            record = json.loads(msg.data)
-        except ValueError:
-            self.get_logger().warning(f'unreadable controller/trigger {msg.data[:80]!r}')
+            record = ControllerTrigger.from_json(msg.data)
+        except RecordError as exc:
+            self.get_logger().warning(f'unreadable controller/trigger: {exc}')
             return
-        if isinstance(record, dict):
-            self.trial.on_trigger(record)
+        self.trial.on_trigger(record.to_dict())
 
     def _on_device_trigger(self, msg: String) -> None:
+        if msg.data.strip() == 'null':
+            return  # cleared: nothing triggered
         try:
-            record = json.loads(msg.data)
-        except ValueError:
-            self.get_logger().warning(f'unreadable autonomous/triggered {msg.data[:80]!r}')
+            record = DeviceTrigger.from_json(msg.data)
+        except RecordError as exc:
+            self.get_logger().warning(f'unreadable autonomous/triggered: {exc}')
             return
-        if isinstance(record, dict):
-            self.trial.on_device_trigger(record)
+        self.trial.on_device_trigger(
+            {'seq': record.seq, 't_us': record.t_us, 'stamp_ns': record.stamp_ns})
 
     def _on_recorder_status(self, msg: String) -> None:
         self._recorder_seen = True
         try:
-            status = json.loads(msg.data)
-        except ValueError:
+            status = RecorderStatus.from_json(msg.data)
+        except RecordError:
             return
-        names = status.get('metadata') if isinstance(status, dict) else None
-        if not status.get('recording') or not isinstance(names, list):
+        if not status.recording:
             return
-        if isinstance(status.get('messages'), int):
-            self._recorder_messages = status['messages']
+        self._recorder_messages = status.messages
         # The recorder lists the metadata records in the open bag: ours is in it now.
-        for name in [n for n in self._pending_metadata if n in names]:
+        for name in [n for n in self._pending_metadata if n in status.metadata]:
             self._pending_metadata.pop(name)(True, f'{name} in the bag')
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -195,9 +202,8 @@ class TrialRunnerNode(Node):
 
     def _event(self, text: str) -> None:
         self.get_logger().info(f'[{self.settings.trial_id}] {text}')
-        self._events_pub.publish(String(data=json.dumps(
-            {'trial_id': self.settings.trial_id, 'step': text,
-             'stamp_ns': self.get_clock().now().nanoseconds})))
+        self._events_pub.publish(String(data=TrialEvent(
+            self.settings.trial_id, text, self.get_clock().now().nanoseconds).to_json()))
 
     # ---- Actions ---------------------------------------------------------------------------
     def check_boards(self, done: Done) -> None:
@@ -235,10 +241,10 @@ class TrialRunnerNode(Node):
                 return
             request = SetParameters.Request()
             request.parameters = [
-                Parameter('mode', value=condition.mode).to_parameter_msg(),
+                Parameter('mode', value=condition.mode.value).to_parameter_msg(),
                 Parameter('omega_start_dps', value=float(condition.omega_start_dps)
                           ).to_parameter_msg(),
-                Parameter('placement', value=condition.placement).to_parameter_msg()]
+                Parameter('placement', value=condition.placement.value).to_parameter_msg()]
             future = self._params_client.call_async(request)
             future.add_done_callback(lambda f: params_set(f, request.parameters))
 
@@ -311,7 +317,7 @@ class TrialRunnerNode(Node):
             done(False, 'nobody subscribes to trial/metadata (is the recorder running?)')
             return
         self._pending_metadata[record['name']] = done
-        self._metadata_pub.publish(String(data=json.dumps(record)))
+        self._metadata_pub.publish(String(data=MetadataRecord.from_record(record).to_json()))
 
     def _trigger(self, name: str, done: Callable[[bool, str], None]) -> None:
         client = self._trigger_clients[name]
@@ -363,10 +369,15 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
-    from sgi_release.trial_cli import parse_or_exit
+    from sgi_release.errors import SgiReleaseError
+    from sgi_release.trial_config import parse
 
     argv = sys.argv if args is None else ['trial', *args]
-    ns, condition, config = parse_or_exit(remove_ros_args(argv)[1:])
+    try:
+        ns, condition, config = parse(remove_ros_args(argv)[1:])
+    except SgiReleaseError as exc:
+        print(f'trial: {exc}', file=sys.stderr)
+        return 2
     # Our own SIGINT/SIGTERM handling: the first one aborts the trial through its cleanup
     # (pump off, bag closed) while ROS still works; a second one leaves at once.
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)

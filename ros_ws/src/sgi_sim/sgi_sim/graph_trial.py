@@ -16,12 +16,16 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+import re
 import signal
-import subprocess
 import sys
 import time
 
-from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
+from sgi_common.condition import Mode, Placement, PlantKind, SideWall
+from sgi_common.process import ProcessError, Supervised
+from sgi_common.side_wall import DEFAULT_GAP_M, GAP_MAX_M, WALL_SIDES, gap_is_valid
+
+STOP_GRACE_S = 10.0  # each process, after SIGINT and again after SIGTERM
 
 EXTRA_TOPICS = ['sim/bladder_torque', 'sim/bladder_radius', 'sim/twist']
 RECORDED_TOPICS = [
@@ -32,18 +36,19 @@ RECORDED_TOPICS = [
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='sim_graph_trial', description=__doc__.split('\n\n')[0])
-    p.add_argument('--ballast', type=int, default=2, help='ballast units (0..3)')
-    p.add_argument('--mode', choices=('off', 'threshold', 'on'), default='threshold')
+    p.add_argument('--ballast', type=int, default=2, help='ballast units (0..3, the rig)')
+    p.add_argument('--mode', choices=[m.value for m in Mode], default=Mode.THRESHOLD.value)
     p.add_argument('--omega-start-dps', type=float, default=70.0, help='threshold, deg/s')
-    p.add_argument('--placement', choices=('offboard', 'onboard'), default='offboard')
-    p.add_argument('--plant', choices=('dem', 'scripted'), default='dem')
+    p.add_argument('--placement', choices=[q.value for q in Placement],
+                   default=Placement.OFFBOARD.value)
+    p.add_argument('--plant', choices=[k.value for k in PlantKind], default=PlantKind.DEM.value)
     p.add_argument('--bed-seed', type=int, default=0, help='prepared bed (cached) seed')
     p.add_argument('--scene-file', default='', help='scene YAML (default scene if empty)')
     p.add_argument('--side-wall', choices=WALL_SIDES, default=None,
                    help='release next to a vertical wall that side (a walled region: its own '
                         'beds, prepare_bed --walls; bladder mirrored away from the wall); the '
-                        "trial's condition metadata records side_wall true")
-    p.add_argument('--side-wall-gap-m', type=float, default=0.01,
+                        "trial's condition metadata records the side")
+    p.add_argument('--side-wall-gap-m', type=float, default=DEFAULT_GAP_M,
                    help=f'rim-to-wall gap at the release, m, in [0, {GAP_MAX_M:g}) '
                         '(with --side-wall)')
     p.add_argument('--trial-config', type=Path, default=None,
@@ -92,45 +97,18 @@ def ros_argv(package: str, name: str, params: dict, *args: str) -> list[str]:
     return argv
 
 
-def _stop(proc: subprocess.Popen, grace_s: float = 10.0) -> int | None:
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.poll() is not None:
-            break
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.returncode
-
-
-def _wait_for_line(path: Path, text: str, proc: subprocess.Popen, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if text in path.read_text(errors='replace'):
-            return
-        if proc.poll() is not None:
-            raise RuntimeError(f'{path.stem} exited ({proc.returncode}) before {text!r}; '
-                               f'see {path}')
-        try:
-            proc.wait(timeout=0.2)
-        except subprocess.TimeoutExpired:
-            pass
-    raise RuntimeError(f'{path.stem} did not print {text!r} within {timeout_s} s; see {path}')
-
-
 def check_args(ns: argparse.Namespace) -> None:
     """Refuse what the graph would only reject minutes later (a bed poured): RuntimeError."""
 
     if not gap_is_valid(ns.side_wall_gap_m):
         raise RuntimeError(f'--side-wall-gap-m {ns.side_wall_gap_m!r} not in '
                            f'[0, {GAP_MAX_M:g}) m')
-    if ns.side_wall is not None and ns.plant != 'dem':
+    if ns.side_wall is not None and ns.plant != PlantKind.DEM:
         raise RuntimeError(f'--side-wall {ns.side_wall} needs the DEM plant (--plant '
                            f'{ns.plant} has no walls)')
     if ns.trial_config is not None:
         from sgi_release.errors import SgiReleaseError
-        from sgi_release.trial_cli import load_trial_config
+        from sgi_release.trial_config import load_trial_config
 
         try:
             load_trial_config(ns.trial_config)
@@ -143,7 +121,8 @@ def sim_node_params(ns: argparse.Namespace) -> dict:
     return {
         'interface': 'topics', 'plant': ns.plant, 'dem.ballast': ns.ballast,
         'dem.bed_seed': ns.bed_seed, 'dem.scene_file': ns.scene_file,
-        'dem.side_wall': ns.side_wall or 'none', 'dem.side_wall_gap_m': ns.side_wall_gap_m,
+        'dem.side_wall': ns.side_wall or SideWall.NONE.value,
+        'dem.side_wall_gap_m': ns.side_wall_gap_m,
         'physics_duration_s': ns.physics_duration_s, 'seed': ns.seed,
         # No sample before the controller's ack publisher is seen: otherwise a sim that
         # has not discovered it yet free-runs, and a loaded controller misses the crossing.
@@ -156,7 +135,7 @@ def trial_runner_args(ns: argparse.Namespace, out: Path) -> list[str]:
             '--omega-start-dps', str(ns.omega_start_dps), '--placement', ns.placement,
             '--output-dir', str(out)]
     if ns.side_wall is not None:
-        args.append('--side-wall')  # the lab's condition: a bool (the side is sim_node's)
+        args += ['--side-wall', ns.side_wall]  # the bag's condition names the wall
     if ns.trial_config is not None:
         args += ['--config', str(Path(ns.trial_config).resolve())]
     return args
@@ -177,15 +156,13 @@ def main(argv: list[str] | None = None) -> int:
     logs = out / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     sim_time = {'use_sim_time': True}
-    procs: list[tuple[str, subprocess.Popen]] = []
+    procs: list[Supervised] = []
 
-    def start(name: str, argv_: list[str]) -> tuple[subprocess.Popen, Path]:
-        log_path = logs / f'{name}.log'
-        with open(log_path, 'wb') as log:
-            proc = subprocess.Popen(argv_, stdout=log, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL)
-        procs.append((name, proc))
-        return proc, log_path
+    def start(name: str, argv_: list[str], log: bool = True) -> Supervised:
+        proc = Supervised.start(argv_, name=name,
+                                log_path=logs / f'{name}.log' if log else None)
+        procs.append(proc)
+        return proc
 
     started = time.monotonic()
 
@@ -195,25 +172,25 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_term)
     try:
         print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}; logs in {logs}', flush=True)
-        sim, sim_log = start('sim_node', ros_argv('sgi_sim', 'sim_node',
-                                                  sim_node_params(ns)))
+        sim = start('sim_node', ros_argv('sgi_sim', 'sim_node', sim_node_params(ns)))
         print('sim_node starting (a bed not yet cached is prepared first: minutes)', flush=True)
-        _wait_for_line(sim_log, 'sim_node ready', sim, ns.timeout_s)
+        try:
+            sim.wait_for_output(re.escape('sim_node ready'), ns.timeout_s)
+        except ProcessError as error:
+            raise RuntimeError(f'{error.args[0].splitlines()[0]}; see {sim.log_path}') from None
         start('controller_node', ros_argv('sgi_control', 'controller_node', {
             **sim_time, 'placement': ns.placement, 'bridge_node': 'sim_node',
             'imu_silence_timeout_s': ns.imu_silence_timeout_s,
             'max_inflation_s': ns.max_inflation_s}))
-        recorder, recorder_log = start('recorder_node', ros_argv(
+        start('recorder_node', ros_argv(
             'sgi_recording', 'recorder_node', {**sim_time, 'output_dir': str(out / 'bags'),
                                              'topics': RECORDED_TOPICS}))
-        trial = subprocess.Popen(ros_argv('sgi_release', 'trial', sim_time,
-                                          *trial_runner_args(ns, out)),
-                                 stdin=subprocess.DEVNULL)
-        procs.append(('trial', trial))
+        # The runner prints its summary here (this program's output), not to a log.
+        trial = start('trial', ros_argv('sgi_release', 'trial', sim_time,
+                                        *trial_runner_args(ns, out)), log=False)
         left = ns.timeout_s - (time.monotonic() - started)
-        try:
-            code = trial.wait(timeout=max(left, 1.0))
-        except subprocess.TimeoutExpired:
+        code = trial.wait(max(left, 1.0))
+        if code is None:
             print(f'sim_graph_trial: abandoned after {ns.timeout_s} s', file=sys.stderr)
             code = 1
         print(f'wall time {time.monotonic() - started:.1f} s; bags in {out / "bags"}',
@@ -226,8 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         print('sim_graph_trial: interrupted; ending every process', file=sys.stderr)
         return 130
     finally:
-        for _name, proc in reversed(procs):
-            _stop(proc)
+        for proc in reversed(procs):
+            proc.stop(STOP_GRACE_S)
 
 
 if __name__ == '__main__':

@@ -5,8 +5,9 @@
 A campaign file is the lab's (``sgi_release.campaign``: ``name``, ``repetitions``,
 ``conditions``, ``trial``, ...) plus a ``sim:`` block (see ``config/sim_campaign_main.yaml``).
 A repetition is another prepared bed: repetition r uses ``sim.bed_seeds[r - 1]`` (also the
-IMU noise seed). A ``side_wall: true`` condition is released ``sim.side_wall_gap_m`` from
-the ``sim.side_wall`` wall (left by default) of a walled region, with its own walled beds
+IMU noise seed). A ``side_wall: left`` or ``right`` condition (``true``: the ``sim.side_wall``
+wall, left by default) is released ``sim.side_wall_gap_m`` from that wall of a walled region,
+with its own walled beds
 (same seeds); the ``trial:`` block (sgi_release ``TrialConfig``) goes to every trial's
 runner (``trial_config.yaml`` in the trial's directory, ``sim_graph_trial --trial-config``).
 Every trial is one ``sgi_sim.graph_trial`` run (sim_node, controller_node, recorder_node
@@ -51,11 +52,13 @@ import sys
 import threading
 import time
 
-from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
+from sgi_common.condition import PlantKind, SideWall
+from sgi_common.process import Supervised
+from sgi_common.side_wall import DEFAULT_GAP_M, GAP_MAX_M, WALL_SIDES, gap_is_valid
 from sgi_dem.errors import SgiSimError
 import yaml
 
-PLANTS = ('dem', 'scripted')
+PLANTS = tuple(k.value for k in PlantKind)
 _SIM_KEYS = {'plant', 'bed_seeds', 'physics_duration_s', 'scene_file', 'trial_timeout_s',
              'side_wall', 'side_wall_gap_m'}
 TRIAL_CONFIG_FILE = 'trial_config.yaml'
@@ -82,7 +85,7 @@ class SimSettings:
     scene_file: str = ''               # scene YAML ('' -> the default scene), absolute
     trial_timeout_s: float = 1800.0    # wall s before one trial is abandoned
     side_wall: str = 'left'            # the wall of the side_wall: true conditions
-    side_wall_gap_m: float = 0.01      # their rim-to-wall gap at the release, m
+    side_wall_gap_m: float = DEFAULT_GAP_M  # every walled condition's rim-to-wall gap, m
 
 
 @dataclass(frozen=True)
@@ -110,10 +113,13 @@ def load_sim_campaign(path: Path) -> SimCampaign:
     sim_data = data.pop('sim', None) or {}
     try:
         plan = parse_campaign(data, source=str(path))
+        sim = _parse_sim(sim_data, plan.repetitions, path)
+        # Again with the sim block's wall (for side_wall: true) and gap (every walled one).
+        plan = parse_campaign(data, source=str(path), wall=SideWall(sim.side_wall),
+                              wall_gap_m=sim.side_wall_gap_m)
     except SgiReleaseError as exc:
         raise SimCampaignError(str(exc)) from exc
-    sim = _parse_sim(sim_data, plan.repetitions, path)
-    walled = [c.label() for c in plan.conditions if c.side_wall]
+    walled = [c.label() for c in plan.conditions if c.side_wall.present]
     if walled and sim.plant != 'dem':
         raise SimCampaignError(f'{path}: side_wall conditions {walled} need sim.plant dem (the '
                                f'{sim.plant} plant has no walls)')
@@ -175,8 +181,9 @@ def domain_ids(jobs: int, base: int | None = None) -> list[int]:
 
 def bed_seeds_needed(campaign: SimCampaign, pending: list) -> tuple[list[int], list[int]]:
     """Seeds of the periodic beds and of the walled beds (side-wall trials) ``pending`` uses."""
-    periodic = {campaign.bed_seed(t.repetition) for t in pending if not t.condition.side_wall}
-    walled = {campaign.bed_seed(t.repetition) for t in pending if t.condition.side_wall}
+    periodic = {campaign.bed_seed(t.repetition) for t in pending
+                if not t.condition.side_wall.present}
+    walled = {campaign.bed_seed(t.repetition) for t in pending if t.condition.side_wall.present}
     return sorted(periodic), sorted(walled)
 
 
@@ -207,19 +214,11 @@ def prepare_beds(campaign: SimCampaign, seeds: list[int], say, walls: bool = Fal
     return wall
 
 
-def _end_group(proc: subprocess.Popen) -> None:
-    """SIGKILL the process group of a trial we started (its own session: pgid = its pid)."""
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass  # the group is already empty
-
-
 @dataclass
 class _Running:
     trial: object
     started: float
-    proc: subprocess.Popen | None = None
+    proc: Supervised | None = None
 
 
 @dataclass
@@ -246,15 +245,15 @@ class CampaignRun:
         c, sim = trial.condition, self.campaign.sim
         seed = self.campaign.bed_seed(trial.repetition)
         argv = [sys.executable, '-m', 'sgi_sim.graph_trial',
-                '--ballast', str(c.ballast_units), '--mode', c.mode,
-                '--omega-start-dps', repr(c.omega_start_dps), '--placement', c.placement,
+                '--ballast', str(c.ballast_units), '--mode', c.mode.value,
+                '--omega-start-dps', repr(c.omega_start_dps), '--placement', c.placement.value,
                 '--plant', sim.plant, '--bed-seed', str(seed), '--seed', str(seed),
                 '--scene-file', sim.scene_file,
                 '--physics-duration-s', repr(sim.physics_duration_s),
                 '--output-dir', str(work), '--timeout-s', repr(sim.trial_timeout_s)]
-        if c.side_wall:
-            argv += ['--side-wall', sim.side_wall, '--side-wall-gap-m',
-                     repr(sim.side_wall_gap_m)]
+        if c.side_wall.present:
+            argv += ['--side-wall', c.side_wall.value, '--side-wall-gap-m',
+                     repr(c.side_wall_gap_m)]
         if self.campaign.plan.trial != TrialConfig():
             config_path = work / TRIAL_CONFIG_FILE
             config_path.write_text(yaml.safe_dump(asdict(self.campaign.plan.trial),
@@ -277,16 +276,14 @@ class CampaignRun:
         with self._lock:
             if self._stopping.is_set():
                 return {'outcome': 'interrupted'}
-            with open(work / 'graph_trial.log', 'wb') as log:
-                # Own session: a terminal Ctrl-C reaches only this runner, which forwards it.
-                record.proc = subprocess.Popen(self.trial_argv(trial, work), stdout=log,
-                                               stderr=subprocess.STDOUT,
-                                               stdin=subprocess.DEVNULL, env=env,
-                                               start_new_session=True)
+            # Own session: a terminal Ctrl-C reaches only this runner, which forwards it.
+            record.proc = Supervised.start(self.trial_argv(trial, work), name=trial.trial_id,
+                                           log_path=work / 'graph_trial.log', env=env,
+                                           new_session=True)
             self.running[trial.trial_id] = record
         stopped_sim = self._wait_watching(record.proc, work / 'logs' / 'sim_node.log')
         code = record.proc.returncode
-        _end_group(record.proc)  # nothing of this trial outlives it
+        record.proc.kill_group()  # nothing of this trial outlives it
         with self._lock:
             del self.running[trial.trial_id]
         wall = time.monotonic() - record.started
@@ -329,27 +326,22 @@ class CampaignRun:
         return summary
 
     @staticmethod
-    def _wait_watching(proc: subprocess.Popen, sim_log: Path) -> str:
+    def _wait_watching(proc: Supervised, sim_log: Path) -> str:
         """Wait for graph_trial; if sim_node reports a fatal stop (a physics guard), end
         the trial at once (the runner would otherwise wait for rest on a frozen clock).
         Returns the sim_node's fatal line, or '' when the trial ended by itself."""
         while True:
-            try:
-                proc.wait(timeout=SIM_WATCH_S)
+            if proc.wait(SIM_WATCH_S) is not None:
                 return ''
-            except subprocess.TimeoutExpired:
-                pass
             try:
                 text = sim_log.read_text(errors='replace')
             except OSError:
                 continue  # not started yet
             fatal = [line for line in text.splitlines() if '[FATAL]' in line]
             if fatal:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=STOP_GRACE_S)
-                except subprocess.TimeoutExpired:
-                    _end_group(proc)
+                proc.send(signal.SIGINT)
+                if proc.wait(STOP_GRACE_S) is None:
+                    proc.kill_group()
                     proc.wait()
                 return fatal[0].split(']: ', 1)[-1][:500]
 
@@ -359,15 +351,11 @@ class CampaignRun:
         with self._lock:
             procs = [r.proc for r in self.running.values() if r.proc is not None]
         for proc in procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
+            proc.send(signal.SIGINT)
         deadline = time.monotonic() + STOP_GRACE_S
         for proc in procs:
-            try:
-                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                pass
-            _end_group(proc)  # whatever of the trial is left (graph_trial or its nodes)
+            proc.wait(max(deadline - time.monotonic(), 0.1))
+            proc.kill_group()  # whatever of the trial is left (graph_trial or its nodes)
             proc.wait()
 
 
