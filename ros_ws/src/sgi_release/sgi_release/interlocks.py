@@ -199,3 +199,46 @@ class ReleaseInterlocks:
             if others:
                 reason += ' (also ' + '; '.join(str(r) for r in others) + ')'
             raise InterlockRefused(first.interlock, reason)
+
+
+# Release-node parameters: name -> (default, description with unit, (min, max) or None).
+RELEASE_PARAMETERS: dict[str, tuple[object, str, tuple[float, float] | None]] = {
+    'device_url': ('http://127.0.0.1:8081', 'release board base URL (http:// or https://)',
+                   None),
+    'token': ('', 'bearer token of the release board; empty: none (never logged)', None),
+    'request_timeout_s': (0.5, 'timeout of one HTTP request to the release board, s',
+                          (0.01, 10.0)),
+    'imu_silence_timeout_s': (0.5, 'refuse a release when no imu/data_raw for this long, s',
+                              (0.001, 60.0)),
+    'recorder_status_timeout_s': (3.0, 'a recorder/status older than this does not count, s',
+                                  (0.1, 600.0)),
+    'require_magnet_holding': (True, 'refuse a release without a magnet/hold before it', None),
+    'require_imu': (True, 'refuse a release while the IMU is silent', None),
+    'require_gyro_calibration': (True, 'refuse a release without a gyro calibration after '
+                                 'the last hold (same intruder boot_id)', None),
+    'require_recording': (True, 'refuse a release while the recorder is not recording', None),
+    'diagnostics_period_s': (1.0, 'period of /diagnostics and of the board health check, s',
+                             (0.05, 60.0)),
+}
+
+
+def parameter_problem(name: str, value: object) -> str | None:
+    """Why ``value`` is not acceptable for release-node parameter ``name`` (None: fine)."""
+    if name not in RELEASE_PARAMETERS:
+        return None
+    default, _description, bounds = RELEASE_PARAMETERS[name]
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else f'{name} must be a bool, got {value!r}'
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            return f'{name} must be a string, got {value!r}'
+        if name == 'device_url' and not value.startswith(('http://', 'https://')):
+            return f'device_url must start with http:// or https://, got {value!r}'
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value):
+        return f'{name} must be a finite number, got {value!r}'
+    low, high = bounds
+    if not low <= value <= high:
+        return f'{name} must be in [{low}, {high}], got {value!r}'
+    return None
