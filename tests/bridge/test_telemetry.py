@@ -3,7 +3,6 @@
 import math
 
 import pytest
-from sgi_bridge.models import SAMPLE_COLUMNS, SampleBatch
 from sgi_bridge.telemetry import (
     DUPLICATE_SEQ,
     MALFORMED_ROW,
@@ -16,6 +15,7 @@ from sgi_bridge.telemetry import (
     ImuScale,
     TelemetryValidator,
 )
+from sgi_common.firmware.wire import SAMPLE_COLUMNS, SampleBatch
 
 PERIOD_US = 2000
 

@@ -11,7 +11,7 @@ import pytest
 import requests
 from sgi_bridge import errors
 from sgi_bridge.firmware_client import IntruderClient, ReleaseClient
-from sgi_bridge.models import DEVICE_INTRUDER, SAMPLE_COLUMNS
+from sgi_common.firmware.wire import DEVICE_INTRUDER, SAMPLE_COLUMNS
 
 TOKEN = 's3cret-token-do-not-log'
 

@@ -12,8 +12,8 @@ import pytest
 from sgi_bridge import errors
 from sgi_bridge.emulator import read_truth_file
 from sgi_bridge.firmware_client import IntruderClient
-from sgi_bridge.models import U32_MODULUS
 from sgi_bridge.motion import ScriptedRotation
+from sgi_common.firmware.wire import U32_MODULUS
 
 # Generous: the machine is shared and loaded; timeouts are tested on their own.
 SLOW_OK_S = 5.0

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from sgi_bridge.errors import ConfigValueError
 from sgi_bridge.motion import AtRest, ProfileFromArrays, ScriptedRotation, make_motion
-from sgi_bridge.mpu6050 import (
+from sgi_common.firmware.errors import FirmwareValueError
+from sgi_common.firmware.mpu6050 import (
     STANDARD_GRAVITY_M_S2,
     Mpu6050Model,
     imu_noise_rms,
@@ -86,11 +87,12 @@ def test_single_sample_path_has_the_same_noise():
 
 
 def test_bad_configuration_names_the_value():
-    with pytest.raises(ConfigValueError, match='rate_hz=300'):
+    # The sensor model lives with the firmware models: its own value error.
+    with pytest.raises(FirmwareValueError, match='rate_hz=300'):
         _model(rate_hz=300)
-    with pytest.raises(ConfigValueError, match='gyro_fs_dps=300'):
+    with pytest.raises(FirmwareValueError, match='gyro_fs_dps=300'):
         _model(gyro_fs_dps=300)
-    with pytest.raises(ConfigValueError, match='gyro_bias_dps'):
+    with pytest.raises(FirmwareValueError, match='gyro_bias_dps'):
         _model(gyro_bias_dps=(1.0, float('nan'), 0.0))
     with pytest.raises(ConfigValueError, match='motion=.spin.'):
         make_motion('spin')

@@ -30,13 +30,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
+from sgi_common.firmware.mpu6050 import imu_noise_variances
 from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
 
 from sgi_bridge import errors
 from sgi_bridge.bridge_config import PARAMETERS, BridgeConfig, check_parameter
 from sgi_bridge.bridge_worker import BridgeWorker
-from sgi_bridge.mpu6050 import imu_noise_variances
 from sgi_bridge.ros_conv import (
     ImuMessageBuilder,
     TimeReferenceBuilder,

@@ -19,12 +19,13 @@ import time
 import traceback
 from typing import Protocol
 
+from sgi_common.firmware.wire import IntruderInfo, Triggered
+
 from sgi_bridge import errors
 from sgi_bridge.bridge_config import BridgeConfig
 from sgi_bridge.clock_sync import ClockSync
 from sgi_bridge.firmware_client import IntruderClient
 from sgi_bridge.link_state import LinkMonitor, LinkState, ThrottledReporter
-from sgi_bridge.models import IntruderInfo, Triggered
 from sgi_bridge.telemetry import ImuSample, ImuScale, TelemetryValidator
 
 #: Battery voltage below which diagnostics warn, V (the firmware cuts the pump at 6.5 V).

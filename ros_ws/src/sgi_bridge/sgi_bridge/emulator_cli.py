@@ -18,6 +18,8 @@ import threading
 import types
 import typing
 
+from sgi_common.firmware.errors import FirmwareValueError
+
 from sgi_bridge.emulator.faults import RowFaults, TransportFaults
 from sgi_bridge.emulator.intruder import IntruderEmulator, IntruderEmulatorConfig
 from sgi_bridge.emulator.release import ReleaseEmulator, ReleaseEmulatorConfig
@@ -107,7 +109,7 @@ def _serve(emulator: IntruderEmulator | ReleaseEmulator) -> int:
 def build_intruder_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='intruder_emulator',
-        description='Emulator of the SGI intruder board (firmware contract v1) on 127.0.0.1. '
+        description='Emulator of the SGI intruder board (firmware contract 1.1) on 127.0.0.1. '
                     'Prints "LISTENING <url>" when ready; stop with SIGINT/SIGTERM.')
     parser.add_argument('--motion', choices=('rest', 'scripted', 'scripted-reactive'),
                         default='rest', help='motion after the release (default rest)')
@@ -129,7 +131,7 @@ def intruder_main(argv: Sequence[str] | None = None) -> int:
                        transport=_fill(TransportFaults, transport, ns),
                        rows=_fill(RowFaults, rows, ns))
         emulator = IntruderEmulator(config, make_motion(ns.motion))
-    except ConfigValueError as exc:
+    except (ConfigValueError, FirmwareValueError) as exc:
         parser.error(str(exc))
     return _serve(emulator)
 
@@ -138,7 +140,7 @@ def release_main(argv: Sequence[str] | None = None) -> int:
     """Console script ``release_emulator``."""
     parser = argparse.ArgumentParser(
         prog='release_emulator',
-        description='Emulator of the SGI release board (firmware contract v1) on 127.0.0.1. '
+        description='Emulator of the SGI release board (firmware contract 1.1) on 127.0.0.1. '
                     'Prints "LISTENING <url>" when ready; stop with SIGINT/SIGTERM.')
     parser.add_argument('--log-level', default='WARNING', type=str.upper,
                         choices=('DEBUG', 'INFO', 'WARNING', 'ERROR'))
@@ -150,7 +152,7 @@ def release_main(argv: Sequence[str] | None = None) -> int:
         config = _fill(ReleaseEmulatorConfig, own, ns,
                        transport=_fill(TransportFaults, transport, ns))
         emulator = ReleaseEmulator(config)
-    except ConfigValueError as exc:
+    except (ConfigValueError, FirmwareValueError) as exc:
         parser.error(str(exc))
     return _serve(emulator)
 

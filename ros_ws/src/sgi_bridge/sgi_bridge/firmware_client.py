@@ -15,9 +15,7 @@ from typing import Any
 from urllib.parse import urlsplit
 
 import requests
-
-from sgi_bridge import errors
-from sgi_bridge.models import (
+from sgi_common.firmware.wire import (
     API_PREFIX,
     CALIBRATE_MAX_SAMPLES,
     CALIBRATE_MIN_SAMPLES,
@@ -33,6 +31,8 @@ from sgi_bridge.models import (
     SampleBatch,
     Triggered,
 )
+
+from sgi_bridge import errors
 
 _READ_CHUNK_BYTES = 64 * 1024
 #: Slowest rate the board supports, Hz: bounds how long a calibration may block.

@@ -17,9 +17,9 @@ import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from sgi_common.firmware.mpu6050 import STANDARD_GRAVITY_M_S2
 
 from sgi_bridge.errors import ConfigValueError
-from sgi_bridge.mpu6050 import STANDARD_GRAVITY_M_S2
 
 Vector3 = tuple[float, float, float]
 

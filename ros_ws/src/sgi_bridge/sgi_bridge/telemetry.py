@@ -42,7 +42,7 @@ REJECTION_REASONS = (MALFORMED_ROW, WRONG_COLUMNS, NOT_INTEGER, OUT_OF_RANGE, DU
 
 
 class SampleBatchLike(Protocol):
-    """The fields of ``sgi_bridge.models.SampleBatch`` this module reads."""
+    """The fields of ``sgi_common.firmware.wire.SampleBatch`` this module reads."""
 
     boot_id: str
     last_seq: int

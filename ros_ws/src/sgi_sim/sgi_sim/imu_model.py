@@ -12,8 +12,8 @@ at ``offset_body_m`` from the centre of mass (CoM)::
     f_body   = R(theta)^T f
 
 The counts (scale, datasheet noise, bias, rounding, int16 saturation) are
-:class:`sgi_bridge.mpu6050.Mpu6050Model`, the same model the device emulator uses, so the
-simulated and emulated boards cannot disagree on the sensor.
+:class:`sgi_common.firmware.mpu6050.Mpu6050Model`, the same model the device emulator uses, so
+the simulated and emulated boards cannot disagree on the sensor.
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ class ImuModel:
     """
 
     def __init__(self, config: ImuModelConfig, rng: np.random.Generator) -> None:
-        from sgi_bridge.mpu6050 import Mpu6050Model
+        from sgi_common.firmware.mpu6050 import Mpu6050Model
 
         self.config = config.validate()
         self._mpu = Mpu6050Model(
@@ -120,7 +120,7 @@ class ImuModel:
 
     @property
     def mpu(self):
-        """The underlying :class:`sgi_bridge.mpu6050.Mpu6050Model` (scales, noise figures)."""
+        """The underlying :class:`~sgi_common.firmware.mpu6050.Mpu6050Model` (scales, noise)."""
         return self._mpu
 
     def true_si(self, sample: RigidBodySample) -> tuple[np.ndarray, np.ndarray]:

@@ -1,8 +1,10 @@
 """The simulation behind the firmware HTTP contract (the node's ``interface:=http``; no rclpy).
 
 The device emulators :class:`~sgi_bridge.emulator.IntruderEmulator` and ``ReleaseEmulator`` run
-in this process and ARE the boards (contract, errors, ring, calibration, autonomous mode, battery);
-the simulation is their motion source. The emulator samples at host time (``time.time_ns``)
+in this process and ARE the boards: they serve the one firmware model of
+:mod:`sgi_common.firmware` (contract, errors, ring, calibration, pump lease, autonomous mode,
+battery), the same rules the `topics` mode's virtual boards run; the simulation is their
+motion source. The emulator samples at host time (``time.time_ns``)
 while the plant runs in the node's worker thread, so the two are joined by a buffer:
 
 - Plant time is tied to host time at the release: the plant is released at the sample

@@ -63,7 +63,7 @@ class SimNode(Node):
             accel_fs_g=p['imu.accel_fs_g'], offset_body_m=tuple(p['imu.offset_from_com_m']),
             gyro_bias_dps=tuple(p['imu.gyro_bias_dps']),
             accel_bias_g=tuple(p['imu.accel_bias_g']), noise=p['imu.noise']), self._rng)
-        from sgi_bridge.mpu6050 import imu_noise_variances
+        from sgi_common.firmware.mpu6050 import imu_noise_variances
         self._variances = imu_noise_variances(p['imu.rate_hz'])
         self._plant = HoldAfter(self._make_plant(), p['physics_duration_s'])
         self._sample_clock = SampleClock(p['imu.rate_hz'], round(p['sim_start_time_s'] * NS_PER_S))

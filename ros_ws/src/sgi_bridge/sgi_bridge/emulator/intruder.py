@@ -1,16 +1,14 @@
-"""Emulator of the intruder board (``"device": "sgi-intruder"``), firmware contract v1.
+"""Emulator of the intruder board (``"device": "sgi-intruder"``), firmware contract 1.1.
 
-Samples are generated at exactly ``rate_hz`` of the DEVICE clock, which runs at
+The board's rules (ring, bias, calibration, pump and its lease, autonomous mode and its
+inflation limit, battery cut-off, ``t_us``/``seq`` wrap) are those of the one pure model,
+:class:`sgi_common.firmware.intruder.IntruderFirmware`; this module gives it a clock, an IMU
+and HTTP. Samples are generated at exactly ``rate_hz`` of the DEVICE clock, which runs at
 (1 + drift_ppm * 1e-6) times host time; each sample's host time is known (ground truth for
 the bridge's time stamping). Generation is lazy (up to "now" on every request) and also
-driven by a background thread at ~200 Hz, so the autonomous mode, the battery and the ring
-overflow happen in time even when nobody polls.
-
-Behaviour the contract leaves open, chosen here (and stated so a test can rely on it):
-- disarming the autonomous mode turns off a pump that the autonomous mode turned on;
-- ``POST /pump`` with duty > 0 while the battery is below the cut-off is a 409;
-- a reboot restarts ``t_us`` at 0 (``micros()`` restarts), keeps the battery charge;
-- a calibration interrupted by a reboot is a 409 ``"rebooted"``.
+driven by a background thread at ~200 Hz, so the autonomous mode, the pump lease, the
+battery and the ring overflow happen in time even when nobody polls. Fault injection
+(transport, rows, reboots, paused replies) stays here, outside the model.
 """
 
 from __future__ import annotations
@@ -28,6 +26,14 @@ from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import numpy as np
+from sgi_common.firmware.intruder import (
+    IntruderFirmware,
+    IntruderFirmwareConfig,
+    SamplesQuery,
+    parse_samples_query,
+)
+from sgi_common.firmware.mpu6050 import Mpu6050Model
+from sgi_common.firmware.wire import API_PREFIX, BUFFER_LEN, FW_INTRUDER, RATES_HZ, U32_MODULUS
 
 from sgi_bridge.emulator.faults import RowFaults, TransportFaults
 from sgi_bridge.emulator.http_server import (
@@ -38,24 +44,7 @@ from sgi_bridge.emulator.http_server import (
     parse_json_object,
 )
 from sgi_bridge.errors import ConfigValueError
-from sgi_bridge.models import (
-    API_PREFIX,
-    BATTERY_CUTOFF_V,
-    BUFFER_LEN,
-    CALIBRATE_MAX_SAMPLES,
-    CALIBRATE_MAX_STD_DPS,
-    CALIBRATE_MIN_SAMPLES,
-    DEVICE_INTRUDER,
-    INT16_MAX,
-    INT16_MIN,
-    RATES_HZ,
-    SAMPLE_COLUMNS,
-    SAMPLES_DEFAULT_MAX,
-    SAMPLES_MAX_LIMIT,
-    U32_MODULUS,
-)
 from sgi_bridge.motion import AtRest, MotionSource
-from sgi_bridge.mpu6050 import Mpu6050Model
 
 if TYPE_CHECKING:
     from sgi_bridge.emulator.release import ReleaseEmulator
@@ -77,7 +66,7 @@ class IntruderEmulatorConfig:
     host: str = '127.0.0.1'
     port: int = 0
     token: str | None = None
-    fw: str = '1.0.3'
+    fw: str = FW_INTRUDER
     rate_hz: int = 500
     gyro_fs_dps: int = 500
     accel_fs_g: int = 4
@@ -140,23 +129,6 @@ class IntruderEmulatorConfig:
         self.rows.validate()
 
 
-@dataclass
-class _Autonomous:
-    enabled: bool = False
-    omega_start_dps: float = 70.0
-    duty: float = 1.0
-    latch: bool = True
-    triggered: tuple[int, int] | None = None
-    #: The pump is on because this mode turned it on.
-    pump_on_by_mode: bool = False
-
-    def as_json(self) -> dict:
-        trig = None if self.triggered is None else {'seq': self.triggered[0],
-                                                    't_us': self.triggered[1]}
-        return {'enabled': self.enabled, 'omega_start_dps': self.omega_start_dps,
-                'duty': self.duty, 'latch': self.latch, 'triggered': trig}
-
-
 @dataclass(frozen=True)
 class _Boot:
     boot_id: str
@@ -193,19 +165,21 @@ class IntruderEmulator:
         self.row_faults: RowFaults = config.rows
         self._period_us = 1_000_000 // config.rate_hz
         self._scale = 1.0 + config.drift_ppm * 1e-6
-        self._len = config.buffer_len
         self._lock = threading.RLock()
         self._gen_lock = threading.Lock()
         self._generated = threading.Condition(self._lock)
-        self._ring: list[list[int] | None] = [None] * self._len
-        self._raw_gyro: list[tuple[int, int, int] | None] = [None] * self._len
         self._boots: dict[str, _Boot] = {}
         self._boot = self._new_boot(clock_ns(), config.t_us_start)
-        self._next_seq = 0
-        self._bias = [0, 0, 0]
-        self._auto = _Autonomous()
-        self._pump_duty = 0.0
-        self._battery_v = config.battery_start_v
+        self.firmware = IntruderFirmware(
+            self._boot.boot_id,
+            IntruderFirmwareConfig(
+                rate_hz=config.rate_hz, gyro_fs_dps=config.gyro_fs_dps,
+                accel_fs_g=config.accel_fs_g, buffer_len=config.buffer_len, fw=config.fw,
+                battery_pump_drain_v_per_s=config.battery_pump_drain_v_per_s,
+                battery_idle_drain_v_per_s=config.battery_idle_drain_v_per_s),
+            t_us_start=self._boot.t_us_start, battery_v=config.battery_start_v)
+        #: The duty the motion source was last told (it hears every change once).
+        self._motion_duty = 0.0
         self._battery_host_ns = self._boot.host_ns
         self._release_host_ns: int | None = None
         self._pause_until_ns = 0
@@ -219,7 +193,7 @@ class IntruderEmulator:
         self._stop = threading.Event()
         self._release_linked = threading.Event()
         self._threads: list[threading.Thread] = []
-        self.counters: dict[str, int] = {}
+        self._counters: dict[str, int] = {}
         p = API_PREFIX
         routes = {
             f'{p}/info': {'GET': self._route_info},
@@ -318,26 +292,33 @@ class IntruderEmulator:
 
     # -- state, for tests and ground truth ----------------------------------------------------
     @property
+    def counters(self) -> dict[str, int]:
+        """Event counts: the emulator's own (releases, pauses, ...) and the firmware's."""
+        with self._lock:
+            return {**self._counters, **self.firmware.counters}
+
+    @property
     def boot_id(self) -> str:
         return self._boot.boot_id
 
     @property
     def pump_duty(self) -> float:
-        return self._pump_duty
+        return self.firmware.pump_duty
 
     @property
     def battery_v(self) -> float:
         self._advance(self._clock_ns())
-        return self._battery_v
+        return self.firmware.battery_v
 
     @property
     def gyro_bias_counts(self) -> tuple[int, int, int]:
-        return (self._bias[0], self._bias[1], self._bias[2])
+        return self.firmware.gyro_bias_counts
 
     @property
     def triggered(self) -> tuple[int, int] | None:
         """(seq, t_us) at which the autonomous mode triggered, or None."""
-        return self._auto.triggered
+        triggered = self.firmware.triggered
+        return None if triggered is None else (triggered.seq, triggered.t_us)
 
     @property
     def release_host_ns(self) -> int | None:
@@ -348,7 +329,7 @@ class IntruderEmulator:
     def newest_seq(self) -> int:
         """``seq`` of the newest generated sample (-1 before the first one)."""
         self._advance(self._clock_ns())
-        return self._next_seq - 1
+        return self.firmware.newest_seq
 
     @property
     def period_us(self) -> int:
@@ -373,13 +354,11 @@ class IntruderEmulator:
     def device_t_us(self, host_ns: int | None = None) -> int:
         """The board's ``micros()`` at host time ``host_ns`` (default now), mod 2**32."""
         host_ns = self._clock_ns() if host_ns is None else host_ns
-        boot = self._boot
-        elapsed_us = (host_ns - boot.host_ns) * self._scale / 1000.0
-        return (boot.t_us_start + math.floor(elapsed_us)) % U32_MODULUS
+        return (self._boot.t_us_start + self._device_us(host_ns)) % U32_MODULUS
 
     def count(self, key: str) -> None:
         with self._lock:
-            self.counters[key] = self.counters.get(key, 0) + 1
+            self._counters[key] = self._counters.get(key, 0) + 1
 
     # -- in-process controls --------------------------------------------------------------------
     def reboot(self, t_us_start: int = 0) -> str:
@@ -388,12 +367,8 @@ class IntruderEmulator:
         self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
             self._boot = self._new_boot(now, t_us_start)
-            self._next_seq = 0
-            self._ring = [None] * self._len
-            self._raw_gyro = [None] * self._len
-            self._bias = [0, 0, 0]
-            self._auto = _Autonomous()
-            self._set_pump(0.0, self._t_since_release(now))
+            self.firmware.reboot(self._boot.boot_id, self._boot.t_us_start)
+            self._tell_motion_the_duty(self._t_since_release(now))
             self._generated.notify_all()
             self.count('reboots')
             return self._boot.boot_id
@@ -415,7 +390,7 @@ class IntruderEmulator:
         """Set the battery charge (e.g. just above the cut-off to test it)."""
         self._advance(self._clock_ns())
         with self._lock:
-            self._battery_v = float(volts)
+            self.firmware.set_battery_v(float(volts))
 
     # -- generation -------------------------------------------------------------------------------
     def _new_boot(self, host_ns: int, t_us_start: int) -> _Boot:
@@ -426,10 +401,21 @@ class IntruderEmulator:
         self._boots[boot_id] = boot
         return boot
 
+    def _device_us(self, host_ns: int) -> int:
+        """Device microseconds since the current boot at host time ``host_ns``."""
+        return math.floor((host_ns - self._boot.host_ns) * self._scale / 1000.0)
+
     def _t_since_release(self, host_ns: int) -> float | None:
         if self._release_host_ns is None:
             return None
         return (host_ns - self._release_host_ns) / 1e9
+
+    def _tell_motion_the_duty(self, t_s: float | None) -> None:
+        """The motion hears each change of the duty the firmware applies (lock held)."""
+        duty = self.firmware.pump_duty
+        if duty != self._motion_duty:
+            self._motion_duty = duty
+            self.motion.on_pump(duty, t_s)
 
     def _advance(self, now_ns: int, timeout_s: float | None = None) -> bool:
         """Generate every sample due by host time ``now_ns``; False if it gave up waiting.
@@ -447,72 +433,33 @@ class IntruderEmulator:
                 with self._lock:
                     boot = self._boot
                     elapsed_us = (now_ns - boot.host_ns) * self._scale / 1000.0
-                    seq = self._next_seq
+                    seq = self.firmware.next_seq
                     if elapsed_us < 0 or int(elapsed_us // self._period_us) < seq:
                         return True
                     host_ns = boot.host_ns + round(seq * self._period_us * 1000.0 / self._scale)
                     t_s = self._t_since_release(host_ns)
-                    self._drain_battery(host_ns, t_s)
                 omega, force = self.motion.sample(t_s)
                 accel, gyro_raw = self.mpu.counts(omega, force)
                 with self._lock:
-                    if self._boot is boot and self._next_seq == seq:
+                    if self._boot is boot and self.firmware.next_seq == seq:
                         self._store(seq, boot, host_ns, t_s, accel, gyro_raw)
         finally:
             self._gen_lock.release()
 
     def _store(self, seq: int, boot: _Boot, host_ns: int, t_s: float | None,
                accel: tuple[int, int, int], gyro_raw: tuple[int, int, int]) -> None:
-        """Bias, autonomous mode, ring, truth for one sample (call with ``_lock`` held)."""
-        t_us = (boot.t_us_start + seq * self._period_us) % U32_MODULUS
-        bias = self._bias
-        gx = min(max(gyro_raw[0] - bias[0], INT16_MIN), INT16_MAX)
-        gy = min(max(gyro_raw[1] - bias[1], INT16_MIN), INT16_MAX)
-        gz = min(max(gyro_raw[2] - bias[2], INT16_MIN), INT16_MAX)
-        auto = self._auto
-        if auto.enabled:
-            self._evaluate_autonomous(auto, seq, t_us, gz, t_s)
-        index = seq % self._len
-        self._ring[index] = [seq, t_us, accel[0], accel[1], accel[2], gx, gy, gz]
-        self._raw_gyro[index] = gyro_raw
+        """One sample through the firmware, then motion and truth (call with ``_lock``)."""
+        # The battery drains over host time (it is physics, not the device clock).
+        dt_s = (host_ns - self._battery_host_ns) / 1e9
+        if dt_s > 0:
+            self._battery_host_ns = host_ns
+        else:
+            dt_s = 0.0
+        self.firmware.take_sample(seq * self._period_us, accel, gyro_raw, dt_s)
+        self._tell_motion_the_duty(t_s)
         if self._truth_file is not None:
             self._truth_lines.append(f'{boot.boot_id},{seq},{host_ns}\n')
-        self._next_seq = seq + 1
         self._generated.notify_all()
-
-    def _evaluate_autonomous(self, auto: _Autonomous, seq: int, t_us: int, gz: int,
-                             t_s: float | None) -> None:
-        # The firmware compares |gz| (bias removed) in deg/s with the threshold, per sample.
-        above = abs(gz) / self.mpu.gyro_lsb_per_dps >= auto.omega_start_dps
-        if above:
-            if auto.triggered is None:
-                auto.triggered = (seq, t_us)
-                self.count('autonomous_triggers')
-            if not auto.pump_on_by_mode:
-                auto.pump_on_by_mode = True
-                if self._battery_v >= BATTERY_CUTOFF_V:
-                    self._set_pump(auto.duty, t_s)
-        elif not auto.latch and auto.pump_on_by_mode:
-            auto.pump_on_by_mode = False
-            self._set_pump(0.0, t_s)
-
-    def _drain_battery(self, host_ns: int, t_s: float | None) -> None:
-        dt_s = (host_ns - self._battery_host_ns) / 1e9
-        if dt_s <= 0:
-            return
-        self._battery_host_ns = host_ns
-        cfg = self.config
-        drain = cfg.battery_idle_drain_v_per_s + cfg.battery_pump_drain_v_per_s * self._pump_duty
-        self._battery_v = max(self._battery_v - drain * dt_s, 0.0)
-        if self._battery_v < BATTERY_CUTOFF_V and self._pump_duty > 0.0:
-            self.count('battery_cutoffs')
-            self._set_pump(0.0, t_s)
-
-    def _set_pump(self, duty: float, t_s: float | None) -> None:
-        if duty == self._pump_duty:
-            return
-        self._pump_duty = duty
-        self.motion.on_pump(duty, t_s)
 
     def _on_magnet(self, magnet_on: bool, host_ns: int, force: bool = False) -> None:
         self._advance(host_ns, timeout_s=ROUTE_GENERATION_WAIT_S)
@@ -524,8 +471,8 @@ class IntruderEmulator:
                 return
             self._release_host_ns = host_ns
             self.motion.on_release(host_ns / 1e9)
-            if self._pump_duty > 0.0:
-                self.motion.on_pump(self._pump_duty, 0.0)
+            if self.firmware.pump_duty > 0.0:
+                self.motion.on_pump(self.firmware.pump_duty, 0.0)
             self.count('releases')
 
     def _flush_truth(self) -> None:
@@ -550,6 +497,9 @@ class IntruderEmulator:
                 self.pause_samples(cfg.pause_samples_for_s)
             self._advance(now)
             with self._lock:
+                # The timers run between samples too (a lease ends on time at any rate).
+                self.firmware.tick(self._device_us(now))
+                self._tell_motion_the_duty(self._t_since_release(now))
                 if time.monotonic() - last_flush >= TRUTH_FLUSH_S:
                     self._flush_truth()
                     last_flush = time.monotonic()
@@ -600,169 +550,74 @@ class IntruderEmulator:
             connection.close()
 
     # -- routes ---------------------------------------------------------------------------------
+    def _reply(self, status_body: tuple[int, dict], now_ns: int) -> Reply:
+        """The firmware's answer as the server's reply; the motion hears a changed duty."""
+        self._tell_motion_the_duty(self._t_since_release(now_ns))
+        return Reply(*status_body)
+
     def _route_info(self, request: Request) -> Reply:
         now = self._clock_ns()
         self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
-            cfg = self.config
-            return Reply(200, {
-                'ok': True, 'device': DEVICE_INTRUDER, 'fw': cfg.fw,
-                'boot_id': self._boot.boot_id, 't_us': self.device_t_us(now),
-                'buffer_len': self._len,
-                'imu': {'model': 'MPU-6050', 'rate_hz': cfg.rate_hz,
-                        'gyro_fs_dps': cfg.gyro_fs_dps, 'accel_fs_g': cfg.accel_fs_g,
-                        'gyro_lsb_per_dps': self.mpu.gyro_lsb_per_dps,
-                        'accel_lsb_per_g': self.mpu.accel_lsb_per_g,
-                        'gyro_bias_counts': list(self._bias)},
-                'battery_v': _reported_v(self._battery_v), 'pump_duty': self._pump_duty,
-                'autonomous': self._auto.as_json()})
+            return self._reply(self.firmware.info(self._device_us(now)), now)
 
     def _route_samples(self, request: Request) -> Reply:
-        after_text = request.query.get('after')
-        max_text = request.query.get('max')
-        after = None
-        if after_text is not None:
-            if not after_text.isdigit() or int(after_text) >= U32_MODULUS:
-                return error_reply(400, f'after={after_text!r} is not an unsigned 32-bit seq')
-            after = int(after_text)
-        count = SAMPLES_DEFAULT_MAX
-        if max_text is not None:
-            if not max_text.lstrip('-').isdigit():
-                return error_reply(400, f'max={max_text!r} is not an integer')
-            count = int(max_text)
-            if not (1 <= count <= SAMPLES_MAX_LIMIT):
-                return error_reply(400, f'max={count} outside 1..{SAMPLES_MAX_LIMIT}')
+        after = request.query.get('after')
+        max_count = request.query.get('max')
+        query = parse_samples_query(after, max_count)
+        if not isinstance(query, SamplesQuery):
+            return Reply(*query)
         pause_left_s = (self._pause_until_ns - self._clock_ns()) / 1e9
         if pause_left_s > 0:
             self.count('samples_paused')
             self._stop.wait(pause_left_s)
-        self._advance(self._clock_ns(), timeout_s=ROUTE_GENERATION_WAIT_S)
+        now = self._clock_ns()
+        self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
-            newest = self._next_seq - 1
-            dropped = 0
-            if after is None:
-                first = max(newest - count + 1, 0, newest - self._len + 1)
-                last = newest
-            elif after > newest:
-                return error_reply(409, f'after={after} is ahead of the newest seq {newest}',
-                                   boot_id=self._boot.boot_id)
-            else:
-                oldest = max(0, newest - self._len + 1)
-                wanted = after + 1
-                dropped = max(0, oldest - wanted)
-                first = max(wanted, oldest)
-                last = min(newest, first + count - 1)
-            ring, size = self._ring, self._len
-            rows = [ring[s % size] for s in range(first, last + 1)]
-            last_seq = last if rows else (after if after is not None else newest)
-            body = {'ok': True, 'boot_id': self._boot.boot_id, 'last_seq': last_seq,
-                    'dropped': dropped, 'battery_v': _reported_v(self._battery_v),
-                    'pump_duty': self._pump_duty,
-                    'triggered': self._auto.as_json()['triggered'],
-                    'columns': list(SAMPLE_COLUMNS), 'samples': rows}
-        if self.row_faults.any_active():
-            body['samples'] = self.row_faults.apply(rows, self._row_rng)
-        return Reply(200, body)
+            reply = self._reply(self.firmware.samples(self._device_us(now), after, max_count),
+                                now)
+        if reply.status == 200 and self.row_faults.any_active():
+            reply.body['samples'] = self.row_faults.apply(reply.body['samples'], self._row_rng)
+        return reply
 
     def _route_pump(self, request: Request) -> Reply:
         body = parse_json_object(request)
         if isinstance(body, Reply):
             return body
-        duty = body.get('duty')
-        if not _is_number(duty) or not (0.0 <= duty <= 1.0):
-            return error_reply(400, f'duty={duty!r} must be a finite number in [0, 1]')
         now = self._clock_ns()
         self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
-            if self._auto.enabled:
-                return error_reply(409, 'autonomous mode is enabled')
-            if duty > 0.0 and self._battery_v < BATTERY_CUTOFF_V:
-                return error_reply(409, f'battery low ({self._battery_v:.2f} V < '
-                                   f'{BATTERY_CUTOFF_V} V)')
-            self._set_pump(float(duty), self._t_since_release(now))
-            return Reply(200, {'ok': True, 'pump_duty': self._pump_duty,
-                               't_us': self.device_t_us(now)})
+            return self._reply(self.firmware.pump(self._device_us(now), body), now)
 
     def _route_calibrate(self, request: Request) -> Reply:
         body = parse_json_object(request)
         if isinstance(body, Reply):
             return body
-        n = body.get('samples', 256)
-        if not _is_int(n) or not (CALIBRATE_MIN_SAMPLES <= n <= CALIBRATE_MAX_SAMPLES):
-            return error_reply(400, f'samples={n!r} must be an integer in '
-                               f'{CALIBRATE_MIN_SAMPLES}..{CALIBRATE_MAX_SAMPLES}')
-        n = min(n, self._len)
-        self._advance(self._clock_ns(), timeout_s=ROUTE_GENERATION_WAIT_S)
+        now = self._clock_ns()
+        self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
-            boot = self._boot
-            start = self._next_seq
+            calibration = self.firmware.calibrate(self._device_us(now), body)
         # The firmware blocks while it reads the next n samples (n / rate of device time).
         while True:
-            if self._stop.is_set():
-                return error_reply(503, 'IMU not answering (emulator stopping)')
+            with self._lock:
+                if calibration.reply is not None:
+                    return Reply(*calibration.reply)
+                if self._stop.is_set():
+                    self.firmware.cancel(calibration)
+                    return error_reply(503, 'IMU not answering (emulator stopping)')
             self._advance(self._clock_ns(), timeout_s=ROUTE_GENERATION_WAIT_S)
             with self._lock:
-                if self._boot is not boot or self._next_seq >= start + n:
-                    break
-                self._generated.wait(self.config.tick_s)
-        with self._lock:
-            if self._boot is not boot:
-                return error_reply(409, 'rebooted')
-            raw = np.array([self._raw_gyro[s % self._len] for s in range(start, start + n)],
-                           dtype=float)
-            std_dps = raw.std(axis=0) / self.mpu.gyro_lsb_per_dps
-            if np.any(std_dps > CALIBRATE_MAX_STD_DPS):
-                self.count('calibrations_moving')
-                return error_reply(409, 'moving')
-            self._bias = [int(round(v)) for v in raw.mean(axis=0)]
-            self.count('calibrations')
-            return Reply(200, {'ok': True, 'gyro_bias_counts': list(self._bias)})
+                if calibration.reply is None:
+                    self._generated.wait(self.config.tick_s)
 
     def _route_autonomous(self, request: Request) -> Reply:
         body = parse_json_object(request)
         if isinstance(body, Reply):
             return body
-        enabled = body.get('enabled')
-        if not isinstance(enabled, bool):
-            return error_reply(400, f'enabled={enabled!r} must be true or false')
-        omega = body.get('omega_start_dps', 70.0)
-        duty = body.get('duty', 1.0)
-        latch = body.get('latch', True)
-        if enabled:
-            if not _is_number(omega) or not (0.0 < omega <= self.config.gyro_fs_dps):
-                return error_reply(400, f'omega_start_dps={omega!r} must be a finite number '
-                                   f'in (0, {self.config.gyro_fs_dps}]')
-            if not _is_number(duty) or not (0.0 <= duty <= 1.0):
-                return error_reply(400, f'duty={duty!r} must be a finite number in [0, 1]')
-            if not isinstance(latch, bool):
-                return error_reply(400, f'latch={latch!r} must be true or false')
         now = self._clock_ns()
         self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
-            if enabled:
-                self._auto = _Autonomous(True, float(omega), float(duty), latch, None,
-                                         self._auto.pump_on_by_mode)
-            else:
-                if self._auto.pump_on_by_mode:
-                    self._set_pump(0.0, self._t_since_release(now))
-                self._auto = _Autonomous(False, self._auto.omega_start_dps, self._auto.duty,
-                                         self._auto.latch)
-            return Reply(200, {'ok': True, 'autonomous': self._auto.as_json()})
-
-
-def _reported_v(volts: float) -> float:
-    """Battery voltage as the firmware reports it: 10 mV steps, rounded down (so a charge
-    below the cut-off never reads as 6.50)."""
-    return math.floor(volts * 100.0) / 100.0
-
-
-def _is_number(value: object) -> bool:
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value))
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+            return self._reply(self.firmware.autonomous(self._device_us(now), body), now)
 
 
 def read_truth_file(path: str | Path) -> dict[tuple[str, int], int]:

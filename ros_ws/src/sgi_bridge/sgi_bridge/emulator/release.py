@@ -1,5 +1,7 @@
-"""Emulator of the release board (``"device": "sgi-release"``), firmware contract v1.
+"""Emulator of the release board (``"device": "sgi-release"``), firmware contract 1.1.
 
+The board's rules are those of the pure model
+:class:`sgi_common.firmware.release.ReleaseFirmware`; this module gives it a clock and HTTP.
 The magnet is on at boot. ``POST /magnet {"on": false}`` releases the intruder; listeners
 (e.g. an in-process :class:`~sgi_bridge.emulator.intruder.IntruderEmulator`) hear every
 change with its host time, and :attr:`ReleaseEmulator.release_times_ns` keeps the releases
@@ -15,17 +17,17 @@ import threading
 import time
 
 import numpy as np
+from sgi_common.firmware.release import ReleaseFirmware
+from sgi_common.firmware.wire import API_PREFIX, FW_RELEASE, U32_MODULUS
 
 from sgi_bridge.emulator.faults import TransportFaults
 from sgi_bridge.emulator.http_server import (
     JsonHttpServer,
     Reply,
     Request,
-    error_reply,
     parse_json_object,
 )
 from sgi_bridge.errors import ConfigValueError
-from sgi_bridge.models import API_PREFIX, DEVICE_RELEASE, U32_MODULUS
 
 MagnetListener = Callable[[bool, int], None]
 
@@ -37,7 +39,7 @@ class ReleaseEmulatorConfig:
     host: str = '127.0.0.1'
     port: int = 0
     token: str | None = None
-    fw: str = '1.0.0'
+    fw: str = FW_RELEASE
     drift_ppm: float = 0.0
     t_us_start: int = 0
     seed: int | None = None
@@ -70,9 +72,8 @@ class ReleaseEmulator:
         self._listeners: list[MagnetListener] = []
         self.release_times_ns: list[int] = []
         self._boot_host_ns = clock_ns()
-        self._t_us_start = config.t_us_start
-        self._boot_id = self._new_boot_id()
-        self._magnet_on = True
+        self.firmware = ReleaseFirmware(self._new_boot_id(), fw=config.fw,
+                                        t_us_start=config.t_us_start)
         p = API_PREFIX
         self.server = JsonHttpServer(
             {f'{p}/info': {'GET': self._route_info},
@@ -114,11 +115,11 @@ class ReleaseEmulator:
 
     @property
     def boot_id(self) -> str:
-        return self._boot_id
+        return self.firmware.boot_id
 
     @property
     def magnet_on(self) -> bool:
-        return self._magnet_on
+        return self.firmware.magnet_on
 
     def add_listener(self, listener: MagnetListener) -> None:
         """Call ``listener(magnet_on, host_time_ns)`` on every change of the magnet."""
@@ -128,22 +129,31 @@ class ReleaseEmulator:
     def device_t_us(self, host_ns: int | None = None) -> int:
         """The board's ``micros()`` at host time ``host_ns`` (default now), mod 2**32."""
         host_ns = self._clock_ns() if host_ns is None else host_ns
-        elapsed_us = (host_ns - self._boot_host_ns) * self._scale / 1000.0
-        return (self._t_us_start + math.floor(elapsed_us)) % U32_MODULUS
+        return self.firmware.t_us(self._device_us(host_ns))
+
+    def _device_us(self, host_ns: int) -> int:
+        """Device microseconds since boot at host time ``host_ns``."""
+        return math.floor((host_ns - self._boot_host_ns) * self._scale / 1000.0)
 
     def set_magnet(self, on: bool) -> int:
         """Switch the magnet as ``POST /magnet`` would; returns the host time of the change."""
+        return self._post_magnet({'on': bool(on)})[0]
+
+    def _post_magnet(self, body: object) -> tuple[int, Reply]:
+        """``POST /magnet`` through the firmware; listeners hear a change (outside the lock)."""
         with self._lock:
             now = self._clock_ns()
-            changed = on != self._magnet_on
-            self._magnet_on = on
+            was_on = self.firmware.magnet_on
+            reply = Reply(*self.firmware.magnet(self._device_us(now), body))
+            on = self.firmware.magnet_on
+            changed = on != was_on
             if changed and not on:
                 self.release_times_ns.append(now)
             listeners = list(self._listeners)
         if changed:
             for listener in listeners:
                 listener(on, now)
-        return now
+        return now, reply
 
     def release_now(self) -> int:
         """Open the magnet now (release the intruder); returns the host time, ns."""
@@ -157,26 +167,23 @@ class ReleaseEmulator:
         """New boot_id, t_us from 0, magnet on (as at power-up)."""
         with self._lock:
             self._boot_host_ns = self._clock_ns()
-            self._t_us_start = 0
-            self._boot_id = self._new_boot_id()
-        self.set_magnet(True)
-        return self._boot_id
+            was_on = self.firmware.magnet_on
+            self.firmware.reboot(self._new_boot_id())
+            listeners = [] if was_on else list(self._listeners)
+            now = self._clock_ns()
+        for listener in listeners:  # the magnet came back on: the next intruder hangs
+            listener(True, now)
+        return self.firmware.boot_id
 
     def _new_boot_id(self) -> str:
         return f'{int(self._boot_rng.integers(0, 2 ** 32)):08x}'
 
     def _route_info(self, request: Request) -> Reply:
-        return Reply(200, {'ok': True, 'device': DEVICE_RELEASE, 'fw': self.config.fw,
-                           'boot_id': self._boot_id, 't_us': self.device_t_us(),
-                           'magnet_on': self._magnet_on})
+        with self._lock:
+            return Reply(*self.firmware.info(self._device_us(self._clock_ns())))
 
     def _route_magnet(self, request: Request) -> Reply:
         body = parse_json_object(request)
         if isinstance(body, Reply):
             return body
-        on = body.get('on')
-        if not isinstance(on, bool):
-            return error_reply(400, f'on={on!r} must be true or false')
-        now = self.set_magnet(on)
-        return Reply(200, {'ok': True, 'magnet_on': self._magnet_on,
-                           't_us': self.device_t_us(now)})
+        return self._post_magnet(body)[1]

@@ -1,7 +1,7 @@
 """MPU-6050 measurement model: true motion (SI, body frame) -> int16 counts.
 
-Used by the intruder emulator and by the simulation node. Sensitivities follow the firmware
-contract (= datasheet table); noise follows the datasheet's rate noise density
+Used by the intruder emulator and by the simulation's IMU model. Sensitivities follow the
+firmware contract (= datasheet table); noise follows the datasheet's rate noise density
 (gyro 0.005 deg/s/sqrt(Hz), accelerometer 400 ug/sqrt(Hz)) over a bandwidth of about half
 the output rate (the digital low-pass filter is set near Nyquist).
 """
@@ -13,8 +13,14 @@ import math
 
 import numpy as np
 
-from sgi_bridge.errors import ConfigValueError
-from sgi_bridge.models import ACCEL_LSB_PER_G, GYRO_LSB_PER_DPS, INT16_MAX, INT16_MIN, RATES_HZ
+from sgi_common.firmware.errors import FirmwareValueError
+from sgi_common.firmware.wire import (
+    ACCEL_LSB_PER_G,
+    GYRO_LSB_PER_DPS,
+    INT16_MAX,
+    INT16_MIN,
+    RATES_HZ,
+)
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 GYRO_NOISE_DENSITY_DPS_RTHZ = 0.005
@@ -44,7 +50,7 @@ def imu_noise_variances(rate_hz: float) -> tuple[float, float]:
 def _vector3(name: str, value: Sequence[float]) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise ConfigValueError(name, value, 'expected three finite numbers')
+        raise FirmwareValueError(name, value, 'expected three finite numbers')
     return array
 
 
@@ -60,13 +66,13 @@ class Mpu6050Model:
                  gyro_bias_dps: Sequence[float] = (0.0, 0.0, 0.0),
                  accel_bias_g: Sequence[float] = (0.0, 0.0, 0.0), noise: bool = True) -> None:
         if rate_hz not in RATES_HZ:
-            raise ConfigValueError('rate_hz', rate_hz, f'must be one of {RATES_HZ}')
+            raise FirmwareValueError('rate_hz', rate_hz, f'must be one of {RATES_HZ}')
         if gyro_fs_dps not in GYRO_LSB_PER_DPS:
-            raise ConfigValueError('gyro_fs_dps', gyro_fs_dps,
-                                   f'must be one of {tuple(GYRO_LSB_PER_DPS)}')
+            raise FirmwareValueError('gyro_fs_dps', gyro_fs_dps,
+                                     f'must be one of {tuple(GYRO_LSB_PER_DPS)}')
         if accel_fs_g not in ACCEL_LSB_PER_G:
-            raise ConfigValueError('accel_fs_g', accel_fs_g,
-                                   f'must be one of {tuple(ACCEL_LSB_PER_G)}')
+            raise FirmwareValueError('accel_fs_g', accel_fs_g,
+                                     f'must be one of {tuple(ACCEL_LSB_PER_G)}')
         self.rate_hz = rate_hz
         self.gyro_fs_dps = gyro_fs_dps
         self.accel_fs_g = accel_fs_g

@@ -1,7 +1,8 @@
-"""Replies of the two SGI boards as frozen dataclasses, and the contract's constants.
+"""The firmware contract's constants and the boards' replies as frozen dataclasses.
 
-The firmware contract is ``shared/esp32_http_api.md`` (version 1). Units are in the field
-names; device times (``t_us``) are the board's 32-bit ``micros()`` counter, which wraps.
+The contract is the SGI firmware HTTP contract, version 1.1 (backward compatible with 1.0).
+Units are in the names; device times (``t_us``) are the board's 32-bit ``micros()`` counter,
+which wraps every 2**32 us.
 """
 
 from __future__ import annotations
@@ -11,6 +12,10 @@ from dataclasses import dataclass
 DEVICE_INTRUDER = 'sgi-intruder'
 DEVICE_RELEASE = 'sgi-release'
 API_PREFIX = '/api/v1'
+#: Firmware versions the models report: the intruder speaks contract 1.1 (pump lease,
+#: on-board inflation limit); the release board has nothing new in 1.1.
+FW_INTRUDER = '1.1.0'
+FW_RELEASE = '1.0.0'
 
 #: ``t_us`` and ``seq`` are unsigned 32-bit counters.
 U32_MODULUS = 2 ** 32
@@ -33,6 +38,17 @@ CALIBRATE_MAX_STD_DPS = 2.0
 BATTERY_CUTOFF_V = 6.5
 INT16_MIN = -32768
 INT16_MAX = 32767
+#: ``lease_ms`` of ``POST /pump`` (contract 1.1), ms, inclusive.
+PUMP_LEASE_MIN_MS = 50
+PUMP_LEASE_MAX_MS = 10_000
+#: ``max_on_ms`` of ``POST /autonomous`` (contract 1.1), ms, inclusive.
+MAX_ON_MIN_MS = 10
+MAX_ON_MAX_MS = 10_000
+#: Autonomous-mode defaults (``POST /autonomous`` fields left out).
+AUTONOMOUS_DEFAULT_OMEGA_START_DPS = 70.0
+AUTONOMOUS_DEFAULT_DUTY = 1.0
+AUTONOMOUS_DEFAULT_LATCH = True
+CALIBRATE_DEFAULT_SAMPLES = 256
 
 
 @dataclass(frozen=True, slots=True)
