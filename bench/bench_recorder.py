@@ -10,7 +10,7 @@
 
 Writes the ``recorder`` section of docs/BENCHMARKS.md.
 
-Run: ``cd /work/main && source scripts/env.sh && python bench/bench_recorder.py [--seconds S]``
+Run: ``source scripts/env.sh && python bench/bench_recorder.py [--seconds S]``
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ class Bench:
         raise RuntimeError(f'{client.srv_name} timed out')
 
     def launch(self, out_dir: Path, flush_period_s: float) -> subprocess.Popen:
-        exe = Path(get_package_prefix('sgi_release')) / 'lib' / 'sgi_release' / 'recorder_node'
+        exe = Path(get_package_prefix('sgi_recording')) / 'lib' / 'sgi_recording' / 'recorder_node'
         proc = subprocess.Popen(
             [str(exe), '--ros-args', '-p', f'output_dir:={out_dir}', '-p',
              'topics:=[imu/data_raw]', '-p', f'flush_period_s:={flush_period_s}'],

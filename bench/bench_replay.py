@@ -8,7 +8,7 @@ wall span, and for timed modes the lateness of each message against the bag's sc
 
 Writes the ``replay`` section of docs/BENCHMARKS.md.
 
-Run: ``cd /work/main && source scripts/env.sh && python bench/bench_replay.py [--seconds S]``
+Run: ``source scripts/env.sh && python bench/bench_replay.py [--seconds S]``
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
+from sgi_common.cdr import header_stamp_ns  # noqa: E402
 from sgi_recording.bag_writer import BagWriter  # noqa: E402
 
 NS_PER_S = 1_000_000_000
@@ -67,14 +68,12 @@ def run_mode(node, bag: Path, count: int, args: list[str], rate: float | None) -
 
     def on_message(data: bytes) -> None:
         now = time.monotonic_ns()
-        sec = int.from_bytes(data[4:8], 'little', signed=True)
-        nsec = int.from_bytes(data[8:12], 'little')
         with lock:
-            received.append((now, sec * NS_PER_S + nsec))
+            received.append((now, header_stamp_ns(data)))
 
     sub = node.create_subscription(Imu, '/imu/data_raw', on_message,
                                    QoSProfile(depth=100000), raw=True)
-    exe = Path(get_package_prefix('sgi_release')) / 'lib' / 'sgi_release' / 'bag_play'
+    exe = Path(get_package_prefix('sgi_recording')) / 'lib' / 'sgi_recording' / 'bag_play'
     proc = subprocess.run([str(exe), str(bag), '--wait-for-subscribers', '1', *args],
                           capture_output=True, text=True, timeout=600)
     deadline = time.monotonic() + 5.0

@@ -10,9 +10,10 @@ import json
 import math
 from pathlib import Path
 
-from fixtures.lab_graph import TopicLog, header_stamp_ns, latched_qos, sensor_qos
+from fixtures.lab_graph import TopicLog, latched_qos, sensor_qos
 from fixtures.processes import wait_until
 import pytest
+from sgi_common.cdr import header_stamp_ns
 from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
 from sgi_release.summary import read_summary_json
 

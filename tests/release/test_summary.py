@@ -7,7 +7,6 @@ from sgi_release.errors import SummaryError
 from sgi_release.summary import (
     TrialSummary,
     count_gaps,
-    imu_stamp_and_omega_z,
     integrate_rotation_deg,
     motion_summary,
     read_summary_json,
@@ -49,24 +48,3 @@ def test_summary_json_round_trip_and_foreign_file(tmp_path):
 def test_gaps_are_counted():
     stamps = [i * 0.002 for i in range(100) if i not in (40, 41, 70)]
     assert count_gaps(stamps) == 2
-
-
-@pytest.mark.parametrize('frame_id', ['', 'sgi_imu', 'abc', 'a_longer_frame_name'])
-def test_imu_fields_read_from_cdr_equal_rclpy_serialization(frame_id):
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import Imu
-
-    msg = Imu()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = 1797164435, 192989797
-    msg.header.frame_id = frame_id
-    msg.angular_velocity.x, msg.angular_velocity.y = 0.5, -0.25
-    msg.angular_velocity.z = -1.2345678
-    msg.orientation_covariance[0] = -1.0
-    msg.linear_acceleration.z = 9.8
-    stamp, omega_z = imu_stamp_and_omega_z(serialize_message(msg))
-    assert stamp == 1797164435_192989797 and omega_z == -1.2345678
-
-
-def test_garbage_cdr_rejected():
-    with pytest.raises(SummaryError):
-        imu_stamp_and_omega_z(b'\x00\x01\x00\x00' + b'\x00' * 8)

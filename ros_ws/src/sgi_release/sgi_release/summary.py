@@ -13,7 +13,6 @@ import json
 import math
 import os
 from pathlib import Path
-import struct
 
 from sgi_release.errors import SummaryError
 
@@ -113,27 +112,6 @@ def motion_summary(stamps_s: Sequence[float], omega_z_rad_s: Sequence[float],
     rotation = integrate_rotation_deg(ts, ws) if len(ts) >= 2 else 0.0
     peak = math.degrees(max((abs(w) for w in ws), default=0.0))
     return rotation, peak, len(ts), count_gaps(ts)
-
-
-def imu_stamp_and_omega_z(cdr: bytes) -> tuple[int, float]:
-    """(header.stamp ns, angular_velocity.z rad/s) of a serialized sensor_msgs/Imu.
-
-    Reads the two fields straight from little-endian CDR (what ``raw=True`` subscriptions
-    deliver), without building the message and its three covariance arrays: a runner that
-    must see every sample at 1 kHz on a loaded machine keeps up this way.
-    """
-    if len(cdr) < 16 or cdr[1] != 1:
-        raise SummaryError(f'not a little-endian CDR message: {cdr[:4].hex()!r}')
-    sec, nanosec, name_len = struct.unpack_from('<iII', cdr, 4)
-    # Payload offsets (CDR aligns relative to the payload, after the 4-byte header).
-    pos = 12 + name_len
-    pos += -pos % 8
-    # orientation (4 doubles), orientation_covariance (9), angular_velocity x, y, z.
-    offset = 4 + pos + 8 * (4 + 9 + 2)
-    if len(cdr) < offset + 8:
-        raise SummaryError(f'CDR message too short for an Imu: {len(cdr)} bytes')
-    (omega_z,) = struct.unpack_from('<d', cdr, offset)
-    return sec * 1_000_000_000 + nanosec, omega_z
 
 
 def count_gaps(stamps_s: Sequence[float], factor: float = 1.5) -> int:

@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import BatteryState, Imu
+from sgi_common.cdr import CdrError, imu_stamp_and_omega_z
 from sgi_common.condition import TrialCondition
 from sgi_common.records import (
     ControllerTrigger,
@@ -35,8 +36,7 @@ from sgi_common.records import (
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sgi_release.errors import SummaryError
-from sgi_release.summary import TrialSummary, imu_stamp_and_omega_z, write_summary_json
+from sgi_release.summary import TrialSummary, write_summary_json
 from sgi_release.trial import Done, Trial, TrialConfig
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -119,7 +119,7 @@ class TrialRunnerNode(Node):
             self._imu_since_bag += 1
         try:
             stamp_ns, omega_z = imu_stamp_and_omega_z(cdr)
-        except SummaryError as exc:
+        except CdrError as exc:
             self.get_logger().error(f'unreadable imu/data_raw: {exc}', throttle_duration_sec=5.0)
             return
         self.trial.on_imu(stamp_ns * 1e-9, omega_z)
