@@ -62,8 +62,8 @@ class PingPong(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('bench_controller_pingpong', **node_kwargs)
-        from sgi_control import ros_conv
-        self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', ros_conv.SENSOR_QOS)
+        from sgi_common.ros.qos import QosKind, profile
+        self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', profile(QosKind.STREAM))
         self.create_subscription(Float32, 'pump/command', self._on_pump, 100)
         self.arm_client = self.create_client(Trigger, 'controller/arm')
         self.disarm_client = self.create_client(Trigger, 'controller/disarm')

@@ -24,7 +24,7 @@ class ControllerHarness:
         from diagnostic_msgs.msg import DiagnosticArray
         from rcl_interfaces.srv import SetParameters
         from sensor_msgs.msg import Imu, TimeReference
-        from sgi_control import ros_conv
+        from sgi_common.ros.qos import QosKind, profile
         from std_msgs.msg import Float32, String
         from std_srvs.srv import Trigger
 
@@ -35,15 +35,16 @@ class ControllerHarness:
         self.triggers: list[dict] = []
         self.states: list[dict] = []
         self.diagnostics: list = []
-        self.imu_pub = node.create_publisher(Imu, 'imu/data_raw', ros_conv.SENSOR_QOS)
-        self.release_pub = node.create_publisher(TimeReference, 'release', ros_conv.LATCHED_QOS)
+        self.imu_pub = node.create_publisher(Imu, 'imu/data_raw', profile(QosKind.STREAM))
+        self.release_pub = node.create_publisher(TimeReference, 'release',
+                                                 profile(QosKind.LATCHED))
         node.create_subscription(Float32, 'pump/command', self._on_pump, 10)
         node.create_subscription(String, 'controller/trigger',
                                  lambda m: self._append(self.triggers, json.loads(m.data)),
-                                 ros_conv.LATCHED_QOS)
+                                 profile(QosKind.LATCHED))
         node.create_subscription(String, 'controller/state',
                                  lambda m: self._append(self.states, json.loads(m.data)),
-                                 ros_conv.LATCHED_QOS)
+                                 profile(QosKind.LATCHED))
         node.create_subscription(DiagnosticArray, '/diagnostics',
                                  lambda m: self._append(self.diagnostics, m), 10)
         self.arm_client = node.create_client(Trigger, 'controller/arm')

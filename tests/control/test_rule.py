@@ -300,13 +300,14 @@ def test_first_trigger_index_modes_and_shapes():
 def test_shipped_yaml_equals_the_declared_defaults():
     from pathlib import Path
 
-    from sgi_common.control.config import PARAMETER_SPECS, config_from_values
+    from sgi_common.control.config import PARAMETERS, config_from_values
+    from sgi_common.params import defaults
     import yaml
 
     path = (Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / 'sgi_control' / 'config'
             / 'controller_node.yaml')
     shipped = yaml.safe_load(path.read_text())['controller_node']['ros__parameters']
-    assert shipped == {name: spec[0] for name, spec in PARAMETER_SPECS.items()}
+    assert shipped == defaults(PARAMETERS)
     assert config_from_values(shipped) == ControllerConfig()
 
 

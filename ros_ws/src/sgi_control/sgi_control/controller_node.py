@@ -17,46 +17,43 @@ Placement and mode, as armed:
   sure the autonomous mode is off (onboard) and commands the pump directly at arm.
 - mode ``off``: onboard, the autonomous mode is disabled; the pump is never commanded on.
 
-Shutdown (SIGINT/SIGTERM): rclpy's own signal handler would shut the context down before we
-could say anything, so the node installs plain Python handlers that end the spin loop, and
-on the way out commands the pump off (waiting for the acknowledgement) and, onboard,
-disables the autonomous mode.
+Shutdown (SIGINT/SIGTERM): :func:`sgi_common.ros.node_runner.run_node` ends the spin loop
+with the context still up, and :meth:`ControllerNode.before_shutdown` commands the pump off
+(waiting for the acknowledgement) and, onboard, disables the autonomous mode.
+
+The onboard agreement check (does the firmware's trigger match the rule's?) is
+:class:`sgi_common.control.agreement.OnboardAgreement`; the parameters are
+:data:`sgi_common.control.config.PARAMETERS`.
 """
 
 from __future__ import annotations
 
-from collections import deque
 import json
-import math
-import signal
-import statistics
 import threading
-import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import SetParametersResult
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
-from rclpy.task import Future
 from sensor_msgs.msg import Imu, TimeReference
+from sgi_common import topics
+from sgi_common.control.agreement import OnboardAgreement, Verdict
 from sgi_common.control.config import (
     CONDITION_PARAMETERS,
-    PARAMETER_SPECS,
+    PARAMETERS,
     ControllerConfig,
     config_from_values,
     onboard_limitations,
-    validate_placement,
 )
 from sgi_common.control.errors import ArmRefused, ConfigError
 from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
+from sgi_common.ros import diagnostics, parameters, service
+from sgi_common.ros.node_runner import run_node
+from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import Float32, Header, String
 from std_srvs.srv import SetBool, Trigger
 
@@ -64,8 +61,7 @@ from sgi_control import ros_conv
 
 TICK_PERIOD_S = 0.01          # silence / max-inflation checks; 10x finer than the default timeout
 DIAGNOSTICS_PERIOD_S = 1.0
-DEVICE_MATCH_TIMEOUT_S = 1.0  # wait this long for our own trigger after the device's record
-RECENT_SAMPLES = 4096         # ~8 s at 500 Hz: enough to find the device's trigger sample
+DIAGNOSTIC_NAME = 'sgi_control: controller'
 
 
 class ControllerNode(Node):
@@ -75,7 +71,6 @@ class ControllerNode(Node):
         # node_kwargs (context, parameter_overrides) let a benchmark host it in-process.
         super().__init__('controller_node', **node_kwargs)
         self._lock = threading.RLock()
-        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._arming = False
         # Even on one thread the groups matter: a pending coroutine service keeps its group
         # busy, so the IMU path, the services and the calls they await each get their own.
@@ -83,46 +78,42 @@ class ControllerNode(Node):
         self._service_group = MutuallyExclusiveCallbackGroup()
         self._client_group = ReentrantCallbackGroup()
 
-        for name, (default, _desc, _bounds) in PARAMETER_SPECS.items():
-            self.declare_parameter(name, default, ros_conv.descriptor(name))
-        values = {name: self.get_parameter(name).value for name in PARAMETER_SPECS}
-        # Start-up values are validated like later changes; a bad one stops the node loudly.
+        # Start-up values are checked like later changes; a bad one stops the node (exit 2).
+        values = parameters.declare(self, PARAMETERS)
         self._config = config_from_values(values)
-        self._placement = validate_placement(values['placement'])
-        self._bridge_node = self._valid_bridge_name(values['bridge_node'])
-        self._arm_timeout_s = float(values['arm_timeout_s'])
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._placement = values['placement']
+        self._bridge_node = values['bridge_node'].strip('/')
+        self._arm_timeout_s = values['arm_timeout_s']
+        parameters.on_set_check(self, PARAMETERS, self._on_parameter_changes)
 
         self._rule = ThresholdRule(self._config)
         self._armed_placement = self._placement
         self._arm_time_s: float | None = None
         self._release_stamp_s: float | None = None
-        self._recent: deque[tuple[int, float]] = deque(maxlen=RECENT_SAMPLES)
-        self._periods: deque[float] = deque(maxlen=64)
-        self._last_imu_stamp_ns: int | None = None
-        self._device_record: dict[str, Any] | None = None
-        self._device_record_received_s: float | None = None
-        self._device_reported = False
-        self._agreement: bool | None = None
+        self._onboard = OnboardAgreement()
         self._fault_message = ''
         self._log_once: set[str] = set()
         self.imu_messages = 0
 
-        self._pump_pub = self.create_publisher(Float32, 'pump/command', ros_conv.COMMAND_QOS)
-        self._trigger_pub = self.create_publisher(String, 'controller/trigger',
-                                                  ros_conv.LATCHED_QOS)
-        self._state_pub = self.create_publisher(String, 'controller/state', ros_conv.LATCHED_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pump_pub = self.create_publisher(Float32, topics.PUMP_COMMAND.name,
+                                               topic_profile(topics.PUMP_COMMAND))
+        self._trigger_pub = self.create_publisher(String, topics.CONTROLLER_TRIGGER.name,
+                                                  topic_profile(topics.CONTROLLER_TRIGGER))
+        self._state_pub = self.create_publisher(String, topics.CONTROLLER_STATE.name,
+                                                topic_profile(topics.CONTROLLER_STATE))
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
+                                               topic_profile(topics.DIAGNOSTICS))
         # Lockstep handshake of sgi_sim's sim_node: after each IMU sample's decision (and its
         # pump/command, if any) echo the sample's stamp, so the sim takes the next sample.
-        self._ack_pub = self.create_publisher(Header, 'controller/ack', 100)
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, ros_conv.SENSOR_QOS,
+        self._ack_pub = self.create_publisher(Header, topics.CONTROLLER_ACK.name,
+                                              topic_profile(topics.CONTROLLER_ACK))
+        self.create_subscription(Imu, topics.IMU.name, self._on_imu, topic_profile(topics.IMU),
                                  callback_group=self._io_group)
-        self.create_subscription(TimeReference, 'release', self._on_release,
-                                 ros_conv.LATCHED_QOS,
-                                 callback_group=self._io_group)
-        self.create_subscription(String, 'autonomous/triggered', self._on_device_triggered,
-                                 ros_conv.LATCHED_QOS,
+        self.create_subscription(TimeReference, topics.RELEASE.name, self._on_release,
+                                 topic_profile(topics.RELEASE), callback_group=self._io_group)
+        self.create_subscription(String, topics.AUTONOMOUS_TRIGGERED.name,
+                                 self._on_device_triggered,
+                                 topic_profile(topics.AUTONOMOUS_TRIGGERED),
                                  callback_group=self._io_group)
         self.create_service(Trigger, 'controller/arm', self._on_arm,
                             callback_group=self._service_group)
@@ -142,43 +133,28 @@ class ControllerNode(Node):
             f'bridge /{self._bridge_node}')
 
     # ---- parameters ------------------------------------------------------------------------
-    @staticmethod
-    def _valid_bridge_name(name: Any) -> str:
-        if not isinstance(name, str) or not name or not all(
-                c.isalnum() or c in '_/' for c in name):
-            raise ConfigError('bridge_node', name, 'must be a non-empty ROS node name')
-        return name.strip('/')
-
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
+    def _on_parameter_changes(self, changes: dict[str, Any]) -> str | None:
+        """Cross-parameter rules on top of the specs' checks; applies an accepted change."""
         with self._lock:
             if (self._rule.armed or self._arming) and any(
                     n in CONDITION_PARAMETERS for n in changes):
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'armed ({self._config.condition()}): the condition is fixed '
-                           'until controller/disarm')
+                return (f'armed ({self._config.condition()}): the condition is fixed '
+                        'until controller/disarm')
             if 'bridge_node' in changes and changes['bridge_node'] != self._bridge_node:
-                return SetParametersResult(
-                    successful=False, reason='bridge_node is fixed at start-up (the client '
-                    'to its parameter service is created then)')
+                return ('bridge_node is fixed at start-up (the client to its parameter '
+                        'service is created then)')
+            values = parameters.values(self, PARAMETERS)
+            values.update(changes)
             try:
-                values = {n: self.get_parameter(n).value for n in PARAMETER_SPECS}
-                values.update(changes)
                 config = config_from_values(values)
-                placement = validate_placement(values['placement'])
-                timeout = values['arm_timeout_s']
-                if not (isinstance(timeout, float) and math.isfinite(timeout)
-                        and 0.1 <= timeout <= 30.0):
-                    raise ConfigError('arm_timeout_s', timeout, 'must be >= 0.1 and <= 30 s')
-            except (ConfigError, TypeError) as error:
-                return SetParametersResult(successful=False, reason=str(error))
+            except ConfigError as error:
+                return str(error)
             self._config = config
-            self._placement = placement
-            self._arm_timeout_s = float(timeout)
+            self._placement = values['placement']
+            self._arm_timeout_s = values['arm_timeout_s']
             self._rule.reconfigure(config)
         self._publish_state()
-        return SetParametersResult(successful=True)
+        return None
 
     # ---- time ------------------------------------------------------------------------------
     def _now_s(self) -> float:
@@ -191,10 +167,7 @@ class ControllerNode(Node):
         omega = float(msg.angular_velocity.z)
         with self._lock:
             self.imu_messages += 1
-            if self._last_imu_stamp_ns is not None and stamp_ns > self._last_imu_stamp_ns:
-                self._periods.append((stamp_ns - self._last_imu_stamp_ns) * 1e-9)
-            self._last_imu_stamp_ns = stamp_ns
-            self._recent.append((stamp_ns, omega))
+            self._onboard.on_sample(stamp_ns, omega)
             decision = self._rule.on_sample(stamp_ns * 1e-9, omega, received_s=received_s)
             if not decision.accepted and decision.reason != 'not_armed':
                 self._warn_once(decision.reason, f'IMU sample rejected ({decision.reason}): '
@@ -228,9 +201,7 @@ class ControllerNode(Node):
             # Latched topic: a record stamped before this arm is from an earlier trial.
             if self._arm_time_s is not None and record['stamp_ns'] * 1e-9 < self._arm_time_s:
                 return
-            if self._device_record is None:
-                self._device_record = record
-                self._device_record_received_s = self._now_s()
+            if self._onboard.on_device_record(record, self._now_s()):
                 self.get_logger().info(f'device triggered: {record}')
             self._check_device_agreement(self._now_s())
 
@@ -276,54 +247,29 @@ class ControllerNode(Node):
             self._trigger_pub.publish(ros_conv.json_string(
                 ros_conv.trigger_record(event, 'offboard', 'controller', None)))
 
-    def _sample_period_s(self) -> float:
-        return statistics.median(self._periods) if self._periods else 0.002
-
     def _check_device_agreement(self, now_s: float) -> None:
         """Onboard: publish the device's trigger once our own evaluation can judge it."""
-        record = self._device_record
-        if record is None or self._device_reported:
-            return
-        device_stamp_ns = record['stamp_ns']
-        half_period_ns = 0.5 * self._sample_period_s() * 1e9
-        own = self._rule.trigger
-        if own is not None:
-            own_ns = int(round(own.stamp_s * 1e9))
-            agrees = abs(own_ns - device_stamp_ns) <= half_period_ns
-        elif (self._last_imu_stamp_ns is not None
-              and self._last_imu_stamp_ns > device_stamp_ns + half_period_ns):
-            agrees, own_ns = False, None   # we saw that sample and later ones: no trigger
-        elif now_s - (self._device_record_received_s or now_s) > DEVICE_MATCH_TIMEOUT_S:
-            agrees, own_ns = False, None   # its samples never reached us
-        else:
-            return
-        omega = self._omega_at(device_stamp_ns, half_period_ns)
-        t0 = (None if self._release_stamp_s is None
-              else device_stamp_ns * 1e-9 - self._release_stamp_s)
-        event = TriggerEvent(t0, device_stamp_ns * 1e-9, record.get('seq'),
-                             omega if omega is not None else math.nan,
-                             math.degrees(omega) if omega is not None else math.nan)
-        out = ros_conv.trigger_record(event, 'onboard', 'device', agrees,
-                                      controller_stamp_ns=own_ns, device_t_us=record.get('t_us'),
+        verdict = self._onboard.evaluate(self._rule.trigger, now_s, self._release_stamp_s)
+        if verdict is not None:
+            self._report_verdict(verdict)
+
+    def _report_verdict(self, verdict: Verdict) -> None:
+        record = verdict.record
+        out = ros_conv.trigger_record(verdict.event, 'onboard', 'device', verdict.agrees,
+                                      controller_stamp_ns=verdict.controller_stamp_ns,
+                                      device_t_us=record.get('t_us'),
                                       boot_id=record.get('boot_id'))
-        out['stamp_ns'] = device_stamp_ns  # exact, not through float seconds
+        out['stamp_ns'] = verdict.device_stamp_ns  # exact, not through float seconds
         self._trigger_pub.publish(ros_conv.json_string(out))
-        self._device_reported = True
-        self._agreement = agrees
-        if agrees:
+        if verdict.agrees:
             self.get_logger().info(f'device trigger agrees with the rule: {out}')
         else:
-            self._fault_message = (f'device trigger at stamp {device_stamp_ns} ns disagrees with '
-                                   f'the rule (rule: {own_ns})')
+            self._fault_message = (f'device trigger at stamp {verdict.device_stamp_ns} ns '
+                                   f'disagrees with the rule (rule: '
+                                   f'{verdict.controller_stamp_ns})')
             self.get_logger().error(self._fault_message)
             self._publish_diagnostics()
         self._publish_state()
-
-    def _omega_at(self, stamp_ns: int, tolerance_ns: float) -> float | None:
-        best = min(self._recent, key=lambda s: abs(s[0] - stamp_ns), default=None)
-        if best is None or abs(best[0] - stamp_ns) > tolerance_ns:
-            return None
-        return best[1]
 
     # ---- services --------------------------------------------------------------------------
     # The services are coroutines: awaiting the bridge's answers yields to the executor, so the
@@ -367,20 +313,18 @@ class ControllerNode(Node):
                                  'autonomous/enable false')
         with self._lock:
             now_s = self._now_s()
-            if self._last_imu_stamp_ns is not None:
+            last_imu_stamp_ns = self._onboard.last_stamp_ns
+            if last_imu_stamp_ns is not None:
                 # The rule times max inflation on the IMU stamps. On sim time the node clock
                 # (/clock: best effort, depth 1) can trail the reliable IMU stream by a second
                 # under load; arming on it started mode "on"'s pump-on time too early (cut off
                 # ~1 s of sim time after the arm, before the release). Never arm before the
                 # newest sample seen: in the lab the stamps trail the wall clock, so this is
                 # the node clock there.
-                now_s = max(now_s, self._last_imu_stamp_ns * 1e-9)
+                now_s = max(now_s, last_imu_stamp_ns * 1e-9)
             self._arm_time_s = now_s
             self._release_stamp_s = None
-            self._device_record = None
-            self._device_record_received_s = None
-            self._device_reported = False
-            self._agreement = None
+            self._onboard.reset()
             self._fault_message = ''
             self._armed_placement = placement
             decision = self._rule.arm(release_time_s=None, now_s=now_s)
@@ -405,44 +349,13 @@ class ControllerNode(Node):
             if not outcome.successful:
                 raise ArmRefused(f'bridge refused {param.name}: {outcome.reason}')
 
-    def _steady_future(self, seconds: float) -> tuple[Future, Any]:
-        """A future completed with False after ``seconds`` of steady (wall) time."""
-        future = Future()
-
-        def expire() -> None:
-            if not future.done():
-                future.set_result(False)
-
-        timer = self.create_timer(seconds, expire, callback_group=self._client_group,
-                                  clock=self._steady_clock)
-        return future, timer
-
     async def _call(self, client: Any, request: Any, what: str) -> Any:
         """Await a service call within ``arm_timeout_s`` (steady time), or raise ArmRefused."""
-        deadline = time.monotonic() + self._arm_timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() >= deadline:
-                raise ArmRefused(f'{what}: service not available within '
-                                 f'{self._arm_timeout_s:g} s')
-            pause, timer = self._steady_future(0.02)
-            await pause
-            self.destroy_timer(timer)
-        call = client.call_async(request)
-        outcome, timer = self._steady_future(max(0.001, deadline - time.monotonic()))
-
-        def answered(_call: Future) -> None:
-            if not outcome.done():
-                outcome.set_result(True)
-
-        call.add_done_callback(answered)
-        in_time = await outcome
-        self.destroy_timer(timer)
-        if not in_time:
-            call.cancel()
-            raise ArmRefused(f'{what}: no answer within {self._arm_timeout_s:g} s')
-        result = call.result()
-        if result is None:
-            raise ArmRefused(f'{what}: call failed ({call.exception()!r})')
+        try:
+            result = await service.call_async(self, client, request, self._arm_timeout_s,
+                                              what=what, callback_group=self._client_group)
+        except service.ServiceError as error:
+            raise ArmRefused(str(error)) from error
         if hasattr(result, 'success') and not result.success:
             raise ArmRefused(f'{what} refused: {result.message}')
         return result
@@ -502,19 +415,19 @@ class ControllerNode(Node):
                 'fault': self._rule.fault,
                 'inflation_spent': self._rule.inflation_spent,
                 'triggered': self._rule.trigger is not None,
-                'device_agrees': self._agreement,
+                'device_agrees': self._onboard.agreement,
             }
         self._state_pub.publish(ros_conv.json_string(state))
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
             rule = self._rule
-            if rule.fault is not None or self._agreement is False:
-                level, message = DiagnosticStatus.ERROR, self._fault_message
+            if rule.fault is not None or self._onboard.agreement is False:
+                level, message = diagnostics.ERROR, self._fault_message
             elif rule.rejected_non_finite or rule.rejected_non_increasing:
-                level, message = DiagnosticStatus.WARN, 'IMU samples rejected'
+                level, message = diagnostics.WARN, 'IMU samples rejected'
             else:
-                level, message = DiagnosticStatus.OK, 'armed' if rule.armed else 'idle'
+                level, message = diagnostics.OK, 'armed' if rule.armed else 'idle'
             values = {
                 'armed': rule.armed, 'mode': self._config.mode,
                 'placement': self._armed_placement if rule.armed else self._placement,
@@ -523,21 +436,22 @@ class ControllerNode(Node):
                 'imu_messages': self.imu_messages, 'samples_accepted': rule.samples_accepted,
                 'rejected_non_finite': rule.rejected_non_finite,
                 'rejected_non_increasing_stamp': rule.rejected_non_increasing,
-                'device_agrees': self._agreement,
+                'device_agrees': self._onboard.agreement,
             }
-        self._diag_pub.publish(ros_conv.diagnostics(self.get_clock().now().to_msg(), level,
-                                                    message, values))
+        diagnostics.publish_status(self._diag_pub, self.get_clock().now().to_msg(),
+                                   DIAGNOSTIC_NAME, level, message, values,
+                                   hardware_id='controller_node')
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._log_once:
             self._log_once.add(key)
             self.get_logger().warning(text + ' (further ones counted in /diagnostics)')
 
-    def safe_stop(self, executor: SingleThreadedExecutor) -> None:
+    def before_shutdown(self, executor: Executor) -> None:
         """Pump off (acknowledged) and, onboard, autonomous mode off: the way out.
 
-        Runs in the main thread after the spin loop ended; ``executor`` is spun here only to
-        complete the autonomous/enable call.
+        run_node calls it in the main thread after the spin loop ended, the context still
+        up; ``executor`` is spun here only to complete the autonomous/enable call.
         """
         with self._lock:
             onboard_armed = self._rule.armed and self._armed_placement == 'onboard'
@@ -553,30 +467,8 @@ class ControllerNode(Node):
         self.get_logger().info('controller stopped: pump off')
 
 
-def main(args: list[str] | None = None) -> None:
-    # rclpy's own SIGINT/SIGTERM handler shuts the context down at once, before the pump could
-    # be switched off; these handlers only ask the spin loop to end, and the context stays up.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda _signum, _frame: stop.set())
-    node = None
-    executor = SingleThreadedExecutor()
-    try:
-        node = ControllerNode()
-        executor.add_node(node)
-        # spin_once returns after each callback, or after 0.1 s idle to look at ``stop``.
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None and rclpy.ok():
-            node.safe_stop(executor)
-        executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    return run_node(ControllerNode, args, name='controller_node')
 
 
 if __name__ == '__main__':

@@ -1,4 +1,8 @@
-"""Message and descriptor building for controller_node (the only ROS-aware helper module)."""
+"""Message building for controller_node (the only ROS-aware helper module).
+
+QoS profiles come from :mod:`sgi_common.ros.qos`, descriptors from
+:mod:`sgi_common.ros.parameters`, diagnostics from :mod:`sgi_common.ros.diagnostics`.
+"""
 
 from __future__ import annotations
 
@@ -6,52 +10,8 @@ import json
 import math
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sgi_common.control.config import PARAMETER_SPECS
 from sgi_common.control.rule import TriggerEvent
 from std_msgs.msg import String
-
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-
-
-def descriptor(name: str) -> ParameterDescriptor:
-    """ParameterDescriptor of ``name`` from PARAMETER_SPECS (description with unit, range)."""
-    default, description, bounds = PARAMETER_SPECS[name]
-    desc = ParameterDescriptor(name=name, description=description)
-    if isinstance(default, bool):
-        desc.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, int):
-        desc.type = ParameterType.PARAMETER_INTEGER
-        if bounds is not None:
-            desc.integer_range = [IntegerRange(from_value=int(bounds[0]),
-                                               to_value=int(bounds[1]), step=1)]
-    elif isinstance(default, float):
-        desc.type = ParameterType.PARAMETER_DOUBLE
-        if bounds is not None:
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
-    else:
-        desc.type = ParameterType.PARAMETER_STRING
-    if name == 'mode':
-        # YAML reads on/off as booleans; accept them (normalize_mode) instead of a type error.
-        desc.dynamic_typing = True
-        desc.type = ParameterType.PARAMETER_NOT_SET
-    return desc
 
 
 def stamp_to_ns(stamp: Any) -> int:
@@ -82,14 +42,3 @@ def trigger_record(event: TriggerEvent, placement: str, source: str,
 
 def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
-
-
-def diagnostics(stamp: Any, level: bytes, message: str, values: dict[str, Any]) -> DiagnosticArray:
-    """One status ``sgi_control: controller`` with ``values`` as key/values."""
-    status = DiagnosticStatus(level=level, name='sgi_control: controller',
-                              message=message, hardware_id='controller_node')
-    status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
-    array = DiagnosticArray()
-    array.header.stamp = stamp
-    array.status = [status]
-    return array

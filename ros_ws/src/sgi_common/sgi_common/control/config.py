@@ -13,14 +13,16 @@ from dataclasses import asdict, dataclass, fields, replace
 import math
 from typing import Any
 
+from sgi_common.condition import OMEGA_START_MAX_DPS, Mode, Placement
 from sgi_common.control.errors import ConfigError
+from sgi_common.params import ParamSpec, by_name
 
-MODES = ('off', 'threshold', 'on')
-PLACEMENTS = ('onboard', 'offboard')
+# The trial condition's (sgi_common.condition) names, as the node's string parameters take them.
+MODES = tuple(m.value for m in Mode)
+PLACEMENTS = tuple(p.value for p in Placement)
 
-# Upper bounds: the MPU-6050's largest gyro range is +-2000 deg/s, so a threshold at or above
-# it can never be reached; the bladder needs ~0.1 s to inflate, a minute is far beyond a trial.
-OMEGA_START_MAX_DPS = 2000.0
+# Upper bounds (OMEGA_START_MAX_DPS: the gyro's largest range): the bladder needs ~0.1 s to
+# inflate, a minute is far beyond a trial.
 MAX_INFLATION_LIMIT_S = 60.0
 IMU_SILENCE_LIMIT_S = 10.0
 DEBOUNCE_LIMIT = 1000
@@ -141,34 +143,19 @@ def onboard_limitations(config: ControllerConfig) -> str | None:
     return None
 
 
-# The node's parameters, as plain data (ros_conv turns them into ParameterDescriptors):
-# name -> (default, description with unit, (min, max) or None for strings/bools).
+# controller_node's parameters: one table (declarations, descriptors, checks, the shipped
+# config/controller_node.yaml and docs/interfaces/controller_node.md all come from it).
+# Cross-field rules (hysteresis below the threshold) stay in ControllerConfig.validate.
 CONDITION_PARAMETERS = ('mode', 'omega_start_dps', 'duty', 'latch', 'hysteresis_dps',
                         'debounce_samples', 'max_inflation_s', 'imu_silence_timeout_s',
                         'placement')
-PARAMETER_SPECS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
-    'mode': ('threshold', 'off | threshold | on ("on": pump on as soon as armed)', None),
-    'placement': ('onboard', 'onboard (the firmware decides) | offboard (this node decides)',
-                  None),
-    'omega_start_dps': (70.0, 'trigger threshold on |omega_z|, deg/s, > 0 and < 2000',
-                        (0.0, OMEGA_START_MAX_DPS)),
-    'duty': (1.0, 'pump PWM duty while on, 0 < duty <= 1 (dimensionless)', (0.0, 1.0)),
-    'latch': (True, 'true: pump stays on until disarm; false: off below threshold', None),
-    'hysteresis_dps': (0.0, 'deg/s below omega_start before the pump goes off again '
-                       '(latch false only), >= 0 and < omega_start_dps',
-                       (0.0, OMEGA_START_MAX_DPS)),
-    'debounce_samples': (1, 'consecutive samples (count) at or above the threshold to '
-                         'trigger, >= 1', (1, DEBOUNCE_LIMIT)),
-    'max_inflation_s': (2.0, 'accumulated pump-on time, s, after which the pump goes off '
-                        'for the rest of the trial (bladder protection)',
-                        (0.0, MAX_INFLATION_LIMIT_S)),
-    'imu_silence_timeout_s': (0.1, 'no IMU message for this long while armed, s -> pump '
-                              'off + ERROR diagnostic', (0.0, IMU_SILENCE_LIMIT_S)),
-    'bridge_node': ('bridge_node', 'name of the bridge node whose autonomous.* parameters '
-                    'are set on arm (onboard placement)', None),
-    'arm_timeout_s': (3.0, 'time allowed for the bridge to answer arm/disarm calls, s',
-                      (0.1, 30.0)),
-}
+ARM_TIMEOUT_RANGE_S = (0.1, 30.0)
+
+
+def _ros_node_name(name: str) -> str | None:
+    if not name or not all(c.isalnum() or c in '_/' for c in name):
+        return 'must be a non-empty ROS node name'
+    return None
 
 
 def normalize_mode(mode: Any) -> Any:
@@ -176,6 +163,34 @@ def normalize_mode(mode: Any) -> Any:
     if isinstance(mode, bool):
         return 'on' if mode else 'off'
     return mode
+
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('mode', 'threshold', "off: pump never on; threshold: the paper's rule; on: pump "
+              'on as soon as armed', choices=MODES, dynamic_typing=True, convert=normalize_mode),
+    ParamSpec('placement', 'onboard', 'onboard: the firmware decides (autonomous mode); '
+              'offboard: this node decides and commands pump/command', choices=PLACEMENTS),
+    ParamSpec('omega_start_dps', 70.0, 'trigger threshold on |omega_z|', 'deg/s', 0.0,
+              OMEGA_START_MAX_DPS, min_exclusive=True, max_exclusive=True),
+    ParamSpec('duty', 1.0, 'pump PWM duty while on', '', 0.0, 1.0, min_exclusive=True),
+    ParamSpec('latch', True, 'true: pump stays on until disarm; false: off below threshold'),
+    ParamSpec('hysteresis_dps', 0.0, 'how far below omega_start_dps |omega_z| must fall before '
+              'the pump goes off again (latch false only); < omega_start_dps', 'deg/s', 0.0,
+              OMEGA_START_MAX_DPS, max_exclusive=True),
+    ParamSpec('debounce_samples', 1, 'consecutive samples at or above the threshold to '
+              'trigger', 'samples', 1, DEBOUNCE_LIMIT),
+    ParamSpec('max_inflation_s', 2.0, 'accumulated pump-on time after which the pump goes off '
+              'for the rest of the trial (bladder protection)', 's', 0.0,
+              MAX_INFLATION_LIMIT_S, min_exclusive=True),
+    ParamSpec('imu_silence_timeout_s', 0.1, 'no IMU message for this long while armed -> pump '
+              'off + ERROR diagnostic', 's', 0.0, IMU_SILENCE_LIMIT_S, min_exclusive=True),
+    ParamSpec('bridge_node', 'bridge_node', 'name of the bridge node whose autonomous.* '
+              'parameters are set on arm (onboard placement); fixed at start-up',
+              validator=_ros_node_name),
+    ParamSpec('arm_timeout_s', 3.0, 'time allowed for the bridge to answer arm/disarm calls',
+              's', *ARM_TIMEOUT_RANGE_S),
+)
+PARAMETERS_BY_NAME = by_name(PARAMETERS)
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:

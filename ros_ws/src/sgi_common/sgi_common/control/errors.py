@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+from sgi_common.errors import SgiError
+from sgi_common.params import ParamValueError
 
-class SgiControlError(Exception):
+
+class SgiControlError(SgiError):
     """Root of every error raised by sgi_control."""
 
 
-class ConfigError(SgiControlError, ValueError):
-    """A controller setting is invalid; ``field`` and ``value`` name it."""
+class ConfigError(SgiControlError, ParamValueError):
+    """A controller setting is invalid; ``field`` (= ``name``) and ``value`` name it.
+
+    A ParamValueError: a node refuses it like any other bad parameter (exit 2 at start-up).
+    """
 
     def __init__(self, field: str, value: object, reason: str) -> None:
         self.field = field
-        self.value = value
-        self.reason = reason
-        super().__init__(f'{field}={value!r}: {reason}')
+        ParamValueError.__init__(self, field, value, reason)
 
 
 class RuleStateError(SgiControlError):

@@ -13,7 +13,7 @@ from sgi_common.topics import (
     Topic,
 )
 
-__all__ = ['profile', 'topic_profile']
+__all__ = ['QosKind', 'profile', 'topic_profile']
 
 _PROFILES: dict[QosKind, tuple[int, ReliabilityPolicy, DurabilityPolicy]] = {
     QosKind.STREAM: (STREAM_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
