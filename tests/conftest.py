@@ -4,7 +4,9 @@ Fixtures live in ``tests/fixtures/``; this file only loads them and fixes the en
 before anything imports rclpy.
 """
 
+import inspect
 import os
+import re
 
 # Set before rclpy is imported anywhere: Fast DDS reads these at participant creation.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -27,6 +29,22 @@ pytest_plugins = [
 # uses one is a graph test, whatever it is marked.
 GRAPH_FIXTURES = frozenset({
     'launcher', 'ros_node', 'lab_graph', 'emulator_process', 'bridge_rig', 'analysis_bags'})
+# A test function that starts a child process or an rclpy context itself is a graph test too
+# (a helper that does it for the test is not seen: mark such a test ``graph`` explicitly).
+STARTS_PROCESS_OR_NODE = re.compile(
+    r'\bsubprocess\.(?:run|Popen|call|check_call|check_output)\b|\bSupervised\.start\b'
+    r'|\brclpy\.(?:init|create_node)\b')
+
+
+def _starts_process_or_node(item) -> bool:
+    function = getattr(item, 'function', None)
+    if function is None:
+        return False
+    try:
+        source = inspect.getsource(function)
+    except (OSError, TypeError):  # no source (built or generated): judged by markers only
+        return False
+    return STARTS_PROCESS_OR_NODE.search(source) is not None
 
 
 def pytest_configure(config) -> None:
@@ -41,8 +59,9 @@ def pytest_configure(config) -> None:
 def pytest_collection_modifyitems(config, items) -> None:
     """Classify every test as ``unit`` or ``graph`` so ``-m unit`` / ``-m graph`` select them.
 
-    A test is ``graph`` when it is marked ``graph`` or ``ros`` or uses a fixture of
-    :data:`GRAPH_FIXTURES`; ``unit`` when it is neither graph nor ``slow``. An explicit
+    A test is ``graph`` when it is marked ``graph`` or ``ros``, uses a fixture of
+    :data:`GRAPH_FIXTURES` or starts a process or an rclpy context in its own body; ``unit``
+    when it is neither graph nor ``slow``. An explicit
     ``unit`` marker on a test that is graph or slow is a collection error, so the explicit
     markers cannot drift from what the tests do.
     """
@@ -52,9 +71,11 @@ def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
         names = {mark.name for mark in item.iter_markers()}
         fixtures = GRAPH_FIXTURES.intersection(getattr(item, 'fixturenames', ()))
-        graph = bool({'graph', 'ros'} & names or fixtures)
+        starts = _starts_process_or_node(item)
+        graph = bool({'graph', 'ros'} & names or fixtures or starts)
         if 'unit' in names and (graph or 'slow' in names):
-            why = sorted(fixtures) or sorted({'graph', 'ros', 'slow'} & names)
+            why = (sorted(fixtures) or sorted({'graph', 'ros', 'slow'} & names)
+                   or ['starts a process or an rclpy context'])
             wrong.append(f'{item.nodeid}: marked unit but {", ".join(why)}')
         if graph and 'graph' not in names:
             item.add_marker(pytest.mark.graph)
