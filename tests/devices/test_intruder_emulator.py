@@ -324,3 +324,58 @@ def test_magnet_opened_over_http_starts_the_motion_in_process(intruder_emulator,
     assert emulator.release_host_ns == release.release_times_ns[-1]
     ReleaseClient(release.url, timeout_s=SLOW_OK_S).set_magnet(True)  # the next intruder hangs
     assert emulator.release_host_ns is None
+
+
+class RecordingMotion:
+    """At rest; records every duty the emulator tells it (the plant's view of the pump)."""
+
+    def __init__(self) -> None:
+        self.duties: list[float] = []
+
+    def sample(self, t_s):
+        return (0.0, 0.0, 0.0), (0.0, 9.80665, 0.0)
+
+    def on_release(self, t_host_s: float) -> None:
+        return None
+
+    def on_pump(self, duty: float, t_s) -> None:
+        self.duties.append(duty)
+
+
+def test_contract_1_1_pump_lease_and_inflation_limit_over_http(intruder_emulator):
+    import requests
+
+    clock = ManualClock()
+    motion = RecordingMotion()
+    emulator = intruder_emulator(rate_hz=100, clock_ns=clock, motion=motion)
+    session = requests.Session()
+    session.trust_env = False
+
+    def call(method: str, name: str, body: dict | None = None) -> tuple[int, dict]:
+        reply = session.request(method, f'{emulator.url}/api/v1/{name}', json=body,
+                                timeout=SLOW_OK_S)
+        return reply.status_code, reply.json()
+
+    status, info = call('GET', 'info')
+    assert info['fw'].startswith('1.1.') and info['pump_lease_ms_left'] == 0
+    assert call('POST', 'pump', {'duty': 0.7, 'lease_ms': 49})[0] == 400
+    status, pump = call('POST', 'pump', {'duty': 0.7, 'lease_ms': 200})
+    assert status == 200 and pump['pump_duty'] == 0.7 and pump['lease_ms_left'] == 200
+    clock.advance(0.15)
+    assert call('GET', 'info')[1]['pump_lease_ms_left'] == 50
+    status, pump = call('POST', 'pump', {'duty': 0.7, 'lease_ms': 200})  # renewed at 150 ms
+    assert pump['t_us'] == 150_000 and pump['lease_ms_left'] == 200
+    clock.advance(0.25)
+    status, info = call('GET', 'info')
+    assert info['pump_duty'] == 0.0 and info['pump_lease_expired_t_us'] == 350_000
+    assert call('GET', 'samples')[1]['pump_lease_expired_t_us'] == 350_000
+    assert motion.duties == [0.7, 0.0]  # the plant heard the firmware switch it off
+    assert emulator.counters['pump_lease_expiries'] == 1
+    assert 'pump_lease_expired_t_us' not in call('POST', 'pump', {'duty': 0.0})[1]
+    assert 'pump_lease_expired_t_us' not in call('GET', 'info')[1]
+    status, error = call('POST', 'autonomous', {'enabled': True, 'max_on_ms': 5})
+    assert status == 400 and 'max_on_ms' in error['error']
+    status, armed = call('POST', 'autonomous', {'enabled': True, 'max_on_ms': 100})
+    assert status == 200 and armed['autonomous']['max_on_ms'] == 100
+    auto = call('GET', 'info')[1]['autonomous']
+    assert auto['max_on_ms'] == 100 and auto['max_on_expired'] is False
