@@ -11,7 +11,7 @@ from naive import naive_step
 import numpy as np
 import pytest
 from sgi_dem.engine import ContactParams, Engine, EngineConfig, GrainSet, IntruderBody, Walls
-from sgi_dem.engine import kernels as K
+from sgi_dem.engine.layout import body_record
 
 RTOL = 1e-9
 
@@ -33,21 +33,22 @@ def _as_naive(state, eng, with_body):
     st = {k: state[k] for k in ('pos', 'vel', 'omega', 'radius', 'mass', 'acc', 'alpha',
                                 'hist_wall', 'hist_body', 'plate_u')}
     st['hist'] = {(int(a), int(b)): float(c) for a, b, c in zip(pi, pj, h, strict=True)}
-    b = state['body']
+    b = body_record(state['body'])[0]
     st['body'] = None
     if with_body:
-        st['body'] = {'com': b[[K.B_COMX, K.B_COMY]].copy(), 'theta': b[K.B_TH],
-                      'v': b[[K.B_VX, K.B_VY]].copy(), 'om': b[K.B_OM],
-                      'a': b[[K.B_AX, K.B_AY]].copy(), 'alpha': b[K.B_AL], 'M': b[K.B_M],
-                      'I': b[K.B_I], 'off': b[[K.B_OFFX, K.B_OFFY]].copy(), 'R': b[K.B_R],
-                      'bl_angle': b[K.B_BLANG], 'bl_dist': b[K.B_BLDIST], 'rb': b[K.B_RB],
-                      'frozen': bool(b[K.B_FROZEN]), 'hw': b[K.B_HW:K.B_HW + 6].copy()}
+        st['body'] = {'com': np.array([b['com_x'], b['com_y']]), 'theta': b['theta'],
+                      'v': np.array([b['vx'], b['vy']]), 'om': b['omega'],
+                      'a': np.array([b['ax'], b['ay']]), 'alpha': b['alpha'], 'M': b['mass'],
+                      'I': b['inertia'], 'off': np.array([b['offset_x'], b['offset_y']]),
+                      'R': b['radius'], 'bl_angle': b['bladder_angle'],
+                      'bl_dist': b['bladder_distance'], 'rb': b['bladder_radius'],
+                      'frozen': bool(b['frozen']), 'hw': b['wall_hist'].copy()}
     prm = eng.cfg.params
     p = {'kn': prm.kn, 'kt': prm.kt, 'gn': prm.gamma_n, 'gt': prm.gamma_t_value,
          'mu': prm.mu, 'mode': prm.damping_mode, 'alpha': prm.tsuji_alpha,
          'etat': prm.tangential_damping_ratio, 'dt': eng.dt, 'g': eng.cfg.gravity_vector,
          'width': eng.walls.width, 'periodic': eng.walls.periodic_x, 'floor': 0.0,
-         'plate': eng._cp[K.CP_PLATE], 'kp': eng._kp, 'cpl': eng._cpl}
+         'plate': eng._settings.plate, 'kp': eng._kp, 'cpl': eng._cpl}
     return st, p
 
 
@@ -115,7 +116,7 @@ def test_one_step_matches_naive_reference(periodic, mode):
     state['plate_u'] = rng.normal(0.0, 2e-6, (m, 2))
     state['acc'] = rng.normal(0.0, 5.0, (m, 2))
     state['alpha'] = rng.normal(0.0, 100.0, m)
-    state['body'][K.B_HW:K.B_HW + 6] = rng.normal(0.0, 1e-5, 6)
+    body_record(state['body'])[0]['wall_hist'] = rng.normal(0.0, 1e-5, 6)
     eng.set_state(state)
     st, p = _as_naive(state, eng, with_body=True)
     ref = naive_step(st, p)
@@ -138,6 +139,7 @@ def test_one_step_matches_naive_reference(periodic, mode):
     _close(ist.force, ref['body_force'], 'intruder force')
     _close([ist.torque], [ref['body_torque']], 'intruder torque')
     _close([ist.bladder_torque], [ref['bladder_torque']], 'bladder torque')
-    _close(out['body'][K.B_HW:K.B_HW + 6], ref['body_hw'], 'intruder wall histories')
-    _close(out['body'][[K.B_VX, K.B_VY]], ref['body_v'], 'intruder velocity')
+    out_body = body_record(out['body'])[0]
+    _close(out_body['wall_hist'], ref['body_hw'], 'intruder wall histories')
+    _close([out_body['vx'], out_body['vy']], ref['body_v'], 'intruder velocity')
     assert math.isfinite(ist.torque)

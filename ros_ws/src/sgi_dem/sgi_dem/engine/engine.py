@@ -21,6 +21,18 @@ from .errors import (
     NonFiniteError,
     OverlapGuardError,
 )
+from .layout import (
+    BODY_SIZE,
+    TALLY_SIZE,
+    ContactLaw,
+    Grains,
+    NearBody,
+    Pairs,
+    Settings,
+    body_record,
+    new_partials,
+    tally_record,
+)
 from .params import DT_SAFETY, V_REF, ContactParams, critical_dt, default_dt
 from .state import GrainSet, IntruderBody, IntruderState, Snapshot, Walls
 
@@ -142,12 +154,12 @@ class Engine:
             cfg.params, grains, v_ref=cfg.v_ref, safety=cfg.dt_safety)
         self._skin = float(cfg.skin) if cfg.skin is not None else 0.5 * float(
             grains.radius.min())
-        self._cp = self._make_cp()
-        self._body = np.zeros(K.B_SIZE)
+        self._law, self._settings = self._make_settings()
+        self._set_body_vector(np.zeros(BODY_SIZE))
         if intruder is not None:
             self._load_intruder(intruder)
-        self._tal = np.zeros(K.T_SIZE)
-        self._alloc_scratch()
+        self._set_tally_vector(np.zeros(TALLY_SIZE))
+        self._partials = new_partials()
         self._pi = np.zeros(0, np.int64)
         self._pj = np.zeros(0, np.int64)
         self._hist = np.zeros(0)
@@ -190,78 +202,73 @@ class Engine:
         self._kp = p.kt * np.sqrt(self._rad * self.cfg.plate_ref_overlap * self._rad)
         self._cpl = 2.0 * self.cfg.plate_damping_ratio * np.sqrt(self._kp * self._mass)
 
-    def _make_cp(self) -> np.ndarray:
+    def _make_settings(self) -> tuple[ContactLaw, Settings]:
         cfg = self.cfg
         p = cfg.params
-        cp = np.zeros(K.CP_SIZE)
-        cp[K.CP_KN] = p.kn
-        cp[K.CP_KT] = p.kt
-        cp[K.CP_GN] = p.gamma_n
-        cp[K.CP_GT] = p.gamma_t_value
-        cp[K.CP_MU] = p.mu
-        cp[K.CP_MODE] = 0.0 if p.damping_mode == 'lammps' else 1.0
-        cp[K.CP_ALPHA] = p.tsuji_alpha
-        cp[K.CP_ETAT] = p.tangential_damping_ratio
-        cp[K.CP_DT] = self.dt
-        cp[K.CP_GX], cp[K.CP_GY] = cfg.gravity_vector
-        cp[K.CP_WIDTH] = self.walls.width
-        cp[K.CP_PERIODIC] = 1.0 if self.walls.periodic_x else 0.0
-        cp[K.CP_FLOOR] = self.walls.floor_y
-        cp[K.CP_SIDEWALLS] = 0.0 if self.walls.periodic_x else 1.0
+        law = ContactLaw(kn=float(p.kn), kt=float(p.kt), gamma_n=float(p.gamma_n),
+                         gamma_t=float(p.gamma_t_value), mu=float(p.mu),
+                         tsuji=p.damping_mode != 'lammps', tsuji_alpha=float(p.tsuji_alpha),
+                         tangential_damping_ratio=float(p.tangential_damping_ratio),
+                         synchronized=cfg.history_scheme == 'synchronized', dt=float(self.dt))
         thickness = self.walls.thickness if self.walls.thickness is not None else cfg.thickness
         self.thickness = float(thickness)
         on = cfg.plate_friction_enabled and cfg.plate_friction > 0
-        cp[K.CP_PLATE] = cfg.plate_friction / thickness if on else 0.0
-        cp[K.CP_SKIN] = self._skin
-        cp[K.CP_OVLIM] = cfg.overlap_limit
-        cp[K.CP_SYNC] = 1.0 if cfg.history_scheme == 'synchronized' else 0.0
-        cp[K.CP_ETOL] = cfg.energy_tolerance
-        cp[K.CP_EABS] = cfg.energy_abs_tolerance
-        cp[K.CP_EGUARD] = 1.0 if cfg.energy_guard else 0.0
-        cp[K.CP_BLSTALL] = cfg.bladder_stall_overlap
+        gx, gy = cfg.gravity_vector
+        settings = Settings(
+            dt=float(self.dt), gravity_x=float(gx), gravity_y=float(gy),
+            width=float(self.walls.width), periodic=bool(self.walls.periodic_x),
+            side_walls=not self.walls.periodic_x, floor_y=float(self.walls.floor_y),
+            plate=float(cfg.plate_friction / thickness) if on else 0.0,
+            skin=float(self._skin), overlap_limit=float(cfg.overlap_limit),
+            energy_guard=bool(cfg.energy_guard), energy_tolerance=float(cfg.energy_tolerance),
+            energy_abs_tolerance=float(cfg.energy_abs_tolerance),
+            bladder_stall_overlap=float(cfg.bladder_stall_overlap))
         self._plate_springs()
         cell = 2.0 * float(self._rad.max()) + self._skin
         if self.walls.periodic_x and self.walls.width < 3.0 * cell:
             raise EngineConfigError(
                 f'periodic width {self.walls.width} m must be >= 3 cells of {cell:.4g} m')
         self._cell = cell
-        return cp
+        return law, settings
+
+    def _set_body_vector(self, vector: np.ndarray) -> None:
+        """The intruder's float64 vector (saved by get_state) and its record view."""
+        self._body_vec = np.ascontiguousarray(vector, dtype=np.float64)
+        self._body = body_record(self._body_vec)
+        self._b = self._body[0]
+
+    def _set_tally_vector(self, vector: np.ndarray) -> None:
+        """The tallies' float64 vector (saved by get_state) and its record view."""
+        self._tal_vec = np.ascontiguousarray(vector, dtype=np.float64)
+        self._tal = tally_record(self._tal_vec)
+        self._t = self._tal[0]
 
     def _load_intruder(self, b: IntruderBody) -> None:
-        body = self._body
+        body = self._b
         c, s = math.cos(b.theta), math.sin(b.theta)
         ox, oy = b.com_offset_body
         rox, roy = c * ox - s * oy, s * ox + c * oy
-        body[K.B_COMX] = b.x + rox
-        body[K.B_COMY] = b.y + roy
-        body[K.B_TH] = b.theta
+        body['com_x'] = b.x + rox
+        body['com_y'] = b.y + roy
+        body['theta'] = b.theta
         # v_com = v_centre + omega z x (Rot off)
-        body[K.B_VX] = b.vx - b.omega * roy
-        body[K.B_VY] = b.vy + b.omega * rox
-        body[K.B_OM] = b.omega
-        body[K.B_M] = b.mass
-        body[K.B_I] = b.inertia_com
-        body[K.B_OFFX], body[K.B_OFFY] = ox, oy
-        body[K.B_R] = b.radius
-        body[K.B_BLANG] = b.bladder_angle
-        body[K.B_BLDIST] = b.bladder_center_distance
-        body[K.B_RB] = b.bladder_radius
-        body[K.B_PRESENT] = 1.0
+        body['vx'] = b.vx - b.omega * roy
+        body['vy'] = b.vy + b.omega * rox
+        body['omega'] = b.omega
+        body['mass'] = b.mass
+        body['inertia'] = b.inertia_com
+        body['offset_x'], body['offset_y'] = ox, oy
+        body['radius'] = b.radius
+        body['bladder_angle'] = b.bladder_angle
+        body['bladder_distance'] = b.bladder_center_distance
+        body['bladder_radius'] = b.bladder_radius
+        body['present'] = 1.0
         w = self.walls
         cy = b.y - w.floor_y
         if cy < 0 or (not w.periodic_x and not (0.0 <= b.x <= w.width)):
             raise EngineConfigError(f'intruder centre ({b.x}, {b.y}) m lies outside the cell')
         if w.periodic_x:
-            body[K.B_COMX] = math.fmod(body[K.B_COMX], w.width) % w.width
-
-    def _alloc_scratch(self) -> None:
-        self._csum_p = np.zeros((K.NCHUNK, K.C_SIZE))
-        self._csum_b = np.zeros((K.NCHUNK, K.C_SIZE))
-        self._csum_g = np.zeros((K.NCHUNK, K.C_SIZE))
-        self._bw = np.zeros(8)
-        self._red = np.zeros(12)
-        self._bg = np.zeros(16)
-        self._info = np.zeros(3)
+            body['com_x'] = math.fmod(body['com_x'], w.width) % w.width
 
     # ------------------------------------------------------------------ neighbour lists
     def _rebuild(self, old=None) -> None:
@@ -285,14 +292,14 @@ class Engine:
         self._pvir = np.zeros((npairs, 2))
         self._pfn = np.zeros(npairs)
         self._disp[:] = 0.0
-        body = self._body
-        if body[K.B_PRESENT]:
-            cx, cy = K._disk_centre(body)
-            ball = max(body[K.B_R], body[K.B_BLDIST] + body[K.B_RB])
+        body = self._b
+        if body['present']:
+            cx, cy = K.disk_centre(self._body)
+            ball = max(body['radius'], body['bladder_distance'] + body['bladder_radius'])
             near, slot = K.build_near(self._pos, self._rad, cx, cy, ball, self._skin,
                                       self.walls.width, self.walls.periodic_x)
-            body[K.B_DCX] = body[K.B_DCY] = 0.0
-            body[K.B_RB_BUILD] = body[K.B_RB]
+            body['moved_x'] = body['moved_y'] = 0.0
+            body['bladder_radius_at_build'] = body['bladder_radius']
             self._hb[slot < 0] = 0.0
         else:
             near = np.zeros(0, np.int64)
@@ -306,47 +313,59 @@ class Engine:
         self._nbb = np.zeros(m)
         self._nfb = np.zeros(m)
 
-    def _force_args(self, update: bool, kick: bool):
-        return (self._n, self._pi.shape[0], self._near.shape[0], self._pos, self._vel,
-                self._om, self._rad, self._mass, self._inv_m, self._inv_i, self._acc,
-                self._alpha, self._disp, self._hw, self._up, self._kp, self._cpl, self._hist,
-                self._pi, self._pj, self._inc_start, self._inc, self._pf, self._ptq,
-                self._pvir, self._pfn, self._near, self._near_slot, self._hb, self._nf,
-                self._ntq, self._nvir, self._nbt, self._nbb, self._nfb, self._body, self._bg,
-                self._cp, update, kick, self._fprev, self._csum_p, self._csum_b, self._csum_g,
-                self._bw, self._red)
+    # the kernels' views of the state (see layout): built per call, the arrays are shared
+    def _grains(self) -> Grains:
+        return Grains(pos=self._pos, vel=self._vel, omega=self._om, radius=self._rad,
+                      mass=self._mass, inv_mass=self._inv_m, inv_inertia=self._inv_i,
+                      acc=self._acc, alpha=self._alpha, disp=self._disp, wall_hist=self._hw,
+                      plate_u=self._up, plate_k=self._kp, plate_c=self._cpl,
+                      force_prev=self._fprev)
+
+    def _pairs(self) -> Pairs:
+        return Pairs(i=self._pi, j=self._pj, hist=self._hist, row_start=self._pair_start,
+                     inc_start=self._inc_start, inc=self._inc, force=self._pf,
+                     torque=self._ptq, virial=self._pvir, fn=self._pfn)
+
+    def _near_body(self) -> NearBody:
+        return NearBody(grain=self._near, slot=self._near_slot, hist=self._hb,
+                        force=self._nf, torque=self._ntq, virial=self._nvir,
+                        body_torque=self._nbt, bladder_torque=self._nbb,
+                        bladder_fn=self._nfb)
+
+    def _forces(self, update: bool):
+        return K.compute_forces(self._grains(), self._pairs(), self._near_body(), self._body,
+                                self._law, self._settings, update, False, self._partials)
 
     def _compute_forces(self, update: bool) -> None:
-        K.compute_forces(*self._force_args(update, False))
-        self._tal[K.T_ET] = self._red[2]
-        self._tal[K.T_EN] = self._red[3]
-        self._tal[K.T_EP] = self._red[8]
+        red = self._forces(update)
+        self._t['elastic_tangential'] = red.elastic_tangential
+        self._t['elastic_normal'] = red.elastic_normal
+        self._t['elastic_plate'] = red.elastic_plate
 
     def _check_initial_overlap(self) -> None:
-        K.compute_forces(*self._force_args(False, False))
-        ov = float(self._red[4])
+        red = self._forces(False)
+        ov = float(red.overlap)
         if ov > self.cfg.overlap_limit:
-            i, j = int(self._red[5]), int(self._red[6])
+            i, j = int(red.overlap_i), int(red.overlap_j)
             raise InitialOverlapError(
                 f'initial overlap {ov:.3g} x the smaller radius exceeds the guard '
                 f'{self.cfg.overlap_limit} between {self._who(i)} and {self._who(j)}; '
                 'relax the configuration first')
 
     def _who(self, i: int) -> str:
-        if i == -2:
+        if i == K.WHO_INTRUDER:
             return 'the intruder'
-        if i == -3:
+        if i == K.WHO_WALL:
             return 'a wall'
         if 0 <= i < self._n:
             return f'grain {i} at ({self._pos[i, 0]:.6g}, {self._pos[i, 1]:.6g}) m'
         return f'index {i}'
 
     def _reset_energy_reference(self) -> None:
-        tot, scale, _, _, _ = K.total_energy(self._n, self._pos, self._vel, self._om,
-                                             self._rad, self._mass, self._body, self._tal,
-                                             self._cp)
-        self._tal[K.T_EREF] = tot
-        self._tal[K.T_EMAX] = scale
+        tot, scale, _, _, _ = K.total_energy(self._grains(), self._body, self._tal,
+                                             self._settings)
+        self._t['energy_ref'] = tot
+        self._t['energy_max'] = scale
 
     # ------------------------------------------------------------------ stepping
     def step(self, n_steps: int) -> dict[str, np.ndarray]:
@@ -358,14 +377,14 @@ class Engine:
         if int(n_steps) != n_steps or n_steps < 0:
             raise EngineConfigError(f'n_steps must be an int >= 0, got {n_steps!r}')
         n_steps = int(n_steps)
-        body = self._body
-        if self._bladder_target is not None and body[K.B_PRESENT]:
-            body[K.B_RB0] = body[K.B_RB]
-            body[K.B_RB1] = self._bladder_target
-            body[K.B_RAMP_K] = 0.0
-            body[K.B_RAMP_N] = float(max(n_steps, 1))
+        body = self._b
+        if self._bladder_target is not None and body['present']:
+            body['ramp_from'] = body['bladder_radius']
+            body['ramp_to'] = self._bladder_target
+            body['ramp_k'] = 0.0
+            body['ramp_n'] = float(max(n_steps, 1))
             if n_steps == 0:
-                body[K.B_RB] = self._bladder_target
+                body['bladder_radius'] = self._bladder_target
         self._bladder_target = None
         threads = self.cfg.threads
         if threads is None:
@@ -379,22 +398,15 @@ class Engine:
             numba.set_num_threads(previous)
 
     def _step(self, n_steps: int) -> dict[str, np.ndarray]:
-        body = self._body
         every = int(self.cfg.output_every)
         rows = []
         remaining = n_steps
         while remaining > 0:
             nmax = remaining // every + 2 if every else 1
             samples = np.zeros((nmax, K.NSAMPLE))
-            status, done, ns = K.run_steps(
-                remaining, every, self._n, self._pi.shape[0], self._near.shape[0], self._pos,
-                self._vel, self._om, self._rad, self._mass, self._inv_m, self._inv_i,
-                self._acc, self._alpha, self._disp, self._hw, self._up, self._kp, self._cpl,
-                self._hist, self._pi, self._pj, self._inc_start, self._inc, self._pf,
-                self._ptq, self._pvir, self._pfn, self._near, self._near_slot, self._hb,
-                self._nf, self._ntq, self._nvir, self._nbt, self._nbb, self._nfb, body,
-                self._bg, self._cp, self._tal, self._fprev, self._csum_p, self._csum_b,
-                self._csum_g, self._bw, self._red, samples, self._info)
+            status, done, ns, who_i, who_j, value = K.run_steps(
+                remaining, every, self._grains(), self._pairs(), self._near_body(),
+                self._body, self._tal, self._law, self._settings, self._partials, samples)
             if ns:
                 rows.append(samples[:ns].copy())
             remaining -= done
@@ -404,8 +416,8 @@ class Engine:
             if status != K.ST_OK:
                 if rows:
                     self._samples.extend(rows)
-                self._raise(status)
-        body[K.B_RAMP_N] = 0.0
+                self._raise(status, int(who_i), int(who_j), float(value))
+        self._b['ramp_n'] = 0.0
         if rows:
             self._samples.extend(rows)
             block = np.concatenate(rows)
@@ -413,13 +425,13 @@ class Engine:
             block = np.zeros((0, K.NSAMPLE))
         return {name: block[:, k] for k, name in enumerate(K.SAMPLE_COLUMNS)}
 
-    def _raise(self, status: int) -> None:
-        i, j, value = int(self._info[0]), int(self._info[1]), float(self._info[2])
-        step = int(self._tal[K.T_STEP])
-        t = float(self._tal[K.T_TIME])
+    def _raise(self, status: int, i: int, j: int, value: float) -> None:
+        step = int(self._t['step'])
+        t = float(self._t['time'])
         pos = tuple(self._pos[i]) if 0 <= i < self._n else None
-        if i == -2:
-            pos = K._disk_centre(self._body)
+        if i == K.WHO_INTRUDER:
+            pos = K.disk_centre(self._body)
+        intruder = ' the intruder' if i == K.WHO_INTRUDER else ''
         if status == K.ST_OVERLAP:
             raise OverlapGuardError(
                 f'overlap {value:.3g} x the smaller radius exceeds overlap_limit '
@@ -427,32 +439,30 @@ class Engine:
                 f'too large or an explosive growth?) at', step=step, time_s=t,
                 grain=max(i, -1), position=pos, value=value)
         if status == K.ST_NONFINITE:
-            raise NonFiniteError('non-finite position/velocity/force at'
-                                 + (' the intruder' if i == -2 else ''), step=step, time_s=t,
-                                 grain=max(i, -1), position=pos)
+            raise NonFiniteError('non-finite position/velocity/force at' + intruder,
+                                 step=step, time_s=t, grain=max(i, -1), position=pos)
         if status == K.ST_DISPLACEMENT:
             raise DisplacementGuardError(
                 f'moved {value:.3g} m in one step, more than half the skin '
-                f'{0.5 * self._skin:.3g} m (dt = {self.dt:.3g} s too large?):'
-                + (' the intruder' if i == -2 else ''), step=step, time_s=t,
-                grain=max(i, -1), position=pos, value=value)
+                f'{0.5 * self._skin:.3g} m (dt = {self.dt:.3g} s too large?):' + intruder,
+                step=step, time_s=t, grain=max(i, -1), position=pos, value=value)
         if status == K.ST_ENERGY:
             raise EnergyGuardError(
                 f'total energy grew by {value:.3g} J without input (tolerance '
-                f'{self.cfg.energy_tolerance} x {self._tal[K.T_EMAX]:.3g} J; dt = {self.dt:.3g}'
-                ' s unstable?)', step=step, time_s=t, value=value)
+                f'{self.cfg.energy_tolerance} x {self._t["energy_max"]:.3g} J; dt = '
+                f'{self.dt:.3g} s unstable?)', step=step, time_s=t, value=value)
         raise BufferOverflowError(f'unknown kernel status {status}')
 
     # ------------------------------------------------------------------ queries
     @property
     def time(self) -> float:
         """Simulated time (s)."""
-        return float(self._tal[K.T_TIME])
+        return float(self._t['time'])
 
     @property
     def step_count(self) -> int:
         """Steps taken since the start (or the state loaded)."""
-        return int(self._tal[K.T_STEP])
+        return int(self._t['step'])
 
     @property
     def skin(self) -> float:
@@ -481,20 +491,23 @@ class Engine:
 
     def intruder_state(self) -> IntruderState | None:
         """The intruder now (None without intruder); forces of the last evaluation."""
-        body = self._body
-        if not body[K.B_PRESENT]:
+        body = self._b
+        if not body['present']:
             return None
-        cx, cy = K._disk_centre(body)
-        th = body[K.B_TH]
-        ox, oy = body[K.B_OFFX], body[K.B_OFFY]
+        cx, cy = K.disk_centre(self._body)
+        th = float(body['theta'])
+        ox, oy = float(body['offset_x']), float(body['offset_y'])
         rox = math.cos(th) * ox - math.sin(th) * oy
         roy = math.sin(th) * ox + math.cos(th) * oy
+        om = float(body['omega'])
         return IntruderState(
-            time=self.time, x=cx, y=cy, theta=th, vx=body[K.B_VX] + body[K.B_OM] * roy,
-            vy=body[K.B_VY] - body[K.B_OM] * rox, omega=body[K.B_OM],
-            com=(body[K.B_COMX], body[K.B_COMY]), force=(body[K.B_FX], body[K.B_FY]),
-            torque=body[K.B_TQ], bladder_torque=body[K.B_TQBL], bladder_radius=body[K.B_RB],
-            frozen=bool(body[K.B_FROZEN]), bladder_stalled_steps=int(body[K.B_STALLS]))
+            time=self.time, x=cx, y=cy, theta=th, vx=float(body['vx']) + om * roy,
+            vy=float(body['vy']) - om * rox, omega=om,
+            com=(float(body['com_x']), float(body['com_y'])),
+            force=(float(body['fx']), float(body['fy'])), torque=float(body['torque']),
+            bladder_torque=float(body['bladder_torque']),
+            bladder_radius=float(body['bladder_radius']), frozen=bool(body['frozen']),
+            bladder_stalled_steps=int(body['stalled_steps']))
 
     def energies(self) -> dict[str, float]:
         """Energies (J): kinetic, gravitational, elastic (contacts + plate springs);
@@ -504,20 +517,20 @@ class Engine:
         sliding + tangential damping); input_work of the bladder;
         total = kinetic + gravitational + elastic + dissipated - input_work; drift = total
         minus its reference (set at init and after every external change)."""
-        tot, _, ekin, egrav, eel = K.total_energy(self._n, self._pos, self._vel, self._om,
-                                                  self._rad, self._mass, self._body,
-                                                  self._tal, self._cp)
-        bk, _ = K.body_energy(self._body, *self._cp[K.CP_GX:K.CP_GY + 1])
+        tot, _, ekin, egrav, eel = K.total_energy(self._grains(), self._body, self._tal,
+                                                  self._settings)
+        bk, _ = K.body_energy(self._body, self._settings.gravity_x, self._settings.gravity_y)
+        t = self._t
         return {'kinetic': ekin, 'kinetic_intruder': bk, 'gravitational': egrav,
-                'elastic': eel, 'elastic_normal': float(self._tal[K.T_EN]),
-                'elastic_tangential': float(self._tal[K.T_ET]),
-                'elastic_plate': float(self._tal[K.T_EP]),
-                'damping_work': float(self._tal[K.T_WDAMP]),
-                'friction_work': float(self._tal[K.T_WFRIC]),
-                'plate_work': float(self._tal[K.T_WPLATE]),
-                'input_work': float(self._tal[K.T_WIN]), 'total': tot,
-                'dissipated': float(self._tal[K.T_WDISS]),
-                'drift': tot - float(self._tal[K.T_EREF])}
+                'elastic': eel, 'elastic_normal': float(t['elastic_normal']),
+                'elastic_tangential': float(t['elastic_tangential']),
+                'elastic_plate': float(t['elastic_plate']),
+                'damping_work': float(t['damping_work']),
+                'friction_work': float(t['friction_work']),
+                'plate_work': float(t['plate_work']),
+                'input_work': float(t['input_work']), 'total': tot,
+                'dissipated': float(t['dissipated']),
+                'drift': tot - float(t['energy_ref'])}
 
     def samples(self) -> dict[str, np.ndarray]:
         """All samples taken since the start (or `clear_samples`)."""
@@ -530,35 +543,33 @@ class Engine:
 
     def snapshot(self) -> Snapshot:
         """Positions, radii and the contacts in force now (full-step velocities in damping)."""
-        hist = self._hist.copy()
         npairs = self._pi.shape[0]
-        pf = np.zeros((npairs, 2))
-        ptq = np.zeros((npairs, 2))
-        pvir = np.zeros((npairs, 2))
-        pfn = np.zeros(npairs)
-        csum = np.zeros((K.NCHUNK, K.C_SIZE))
-        K.pair_pass(npairs, self._pi, self._pj, self._pos, self._vel, self._om, self._rad,
-                    self._mass, hist, self._cp, False, pf, ptq, pvir, pfn, csum)
+        pairs = self._pairs()._replace(
+            hist=self._hist.copy(), force=np.zeros((npairs, 2)), torque=np.zeros((npairs, 2)),
+            virial=np.zeros((npairs, 2)), fn=np.zeros(npairs))
+        partials = new_partials()
+        K.pair_pass(self._grains(), pairs, self._law, self._settings, False, partials.pairs)
+        pfn = pairs.fn
         on = pfn > 0.0
         body_grains = np.zeros(0, np.int64)
         body_force = np.zeros((0, 2))
         on_bl = np.zeros(0, bool)
-        if self._body[K.B_PRESENT] and self._near.shape[0]:
+        if self._b['present'] and self._near.shape[0]:
             m = self._near.shape[0]
-            nf = np.zeros((m, 2))
-            nfb = np.zeros(m)
-            bg = np.zeros(16)
-            K.body_geometry(self._body, self.dt, bg)
-            K.body_pass(m, self._near, self._pos, self._vel, self._om, self._rad, self._mass,
-                        self._hb.copy(), bg, self._cp, False, nf, np.zeros(m), np.zeros(m),
-                        np.zeros(m), np.zeros(m), nfb, np.zeros((K.NCHUNK, K.C_SIZE)))
-            touch = np.any(nf != 0.0, axis=1)
+            near = NearBody(grain=self._near, slot=self._near_slot, hist=self._hb.copy(),
+                            force=np.zeros((m, 2)), torque=np.zeros(m), virial=np.zeros(m),
+                            body_torque=np.zeros(m), bladder_torque=np.zeros(m),
+                            bladder_fn=np.zeros(m))
+            pose = K.body_pose(self._body, self.dt)
+            K.body_pass(self._grains(), near, pose, self._law, self._settings, False,
+                        partials.body)
+            touch = np.any(near.force != 0.0, axis=1)
             body_grains = self._near[touch].copy()
-            body_force = nf[touch].copy()
-            on_bl = nfb[touch] > 0.0
+            body_force = near.force[touch].copy()
+            on_bl = near.bladder_fn[touch] > 0.0
         return Snapshot(time=self.time, pos=self._pos.copy(), radius=self._rad.copy(),
                         pairs=np.stack([self._pi[on], self._pj[on]], axis=1),
-                        pair_force=pf[on].copy(), pair_fn=pfn[on].copy(),
+                        pair_force=pairs.force[on].copy(), pair_fn=pfn[on].copy(),
                         body_grains=body_grains, body_force=body_force, body_on_bladder=on_bl)
 
     # ------------------------------------------------------------------ control
@@ -570,30 +581,30 @@ class Engine:
         r = float(r_m)
         if not (math.isfinite(r) and r >= 0.0):
             raise EngineConfigError(f'bladder radius must be finite and >= 0 m, got {r_m!r}')
-        if not self._body[K.B_PRESENT]:
+        if not self._b['present']:
             raise EngineConfigError('no intruder: cannot set a bladder radius')
         self._bladder_target = r
 
     def freeze_intruder(self, frozen: bool = True) -> None:
         """Hold the intruder fixed in place (velocities zeroed) or release it."""
-        body = self._body
-        if not body[K.B_PRESENT]:
+        body = self._b
+        if not body['present']:
             raise EngineConfigError('no intruder to freeze')
         if frozen:
-            body[K.B_VX] = body[K.B_VY] = body[K.B_OM] = 0.0
-            body[K.B_AX] = body[K.B_AY] = body[K.B_AL] = 0.0
-            body[K.B_FROZEN] = 1.0
+            body['vx'] = body['vy'] = body['omega'] = 0.0
+            body['ax'] = body['ay'] = body['alpha'] = 0.0
+            body['frozen'] = 1.0
             self._reset_energy_reference()
-        elif body[K.B_FROZEN]:
-            body[K.B_FROZEN] = 0.0
-            body[K.B_AX] = body[K.B_FX] / body[K.B_M] + self._cp[K.CP_GX]
-            body[K.B_AY] = body[K.B_FY] / body[K.B_M] + self._cp[K.CP_GY]
-            body[K.B_AL] = body[K.B_TQ] / body[K.B_I]
+        elif body['frozen']:
+            body['frozen'] = 0.0
+            body['ax'] = body['fx'] / body['mass'] + self._settings.gravity_x
+            body['ay'] = body['fy'] / body['mass'] + self._settings.gravity_y
+            body['alpha'] = body['torque'] / body['inertia']
 
     def set_intruder(self, intruder: IntruderBody | None) -> None:
         """Place (or remove, None) the intruder; checks the overlap with the grains."""
-        saved = self._body.copy()
-        self._body[:] = 0.0
+        saved = self._body_vec.copy()
+        self._body_vec[:] = 0.0
         if intruder is not None:
             self._load_intruder(intruder)
         self._hb[:] = 0.0
@@ -601,7 +612,7 @@ class Engine:
         try:
             self._check_initial_overlap()
         except InitialOverlapError:
-            self._body[:] = saved
+            self._body_vec[:] = saved
             self._rebuild()
             self._compute_forces(update=False)
             raise
@@ -686,7 +697,7 @@ class Engine:
                 'hist_wall': self._hw.copy(), 'hist_body': self._hb.copy(),
                 'plate_u': self._up.copy(), 'force_prev': self._fprev.copy(), 'pair_i': pi,
                 'pair_j': pj, 'pair_hist': h,
-                'body': self._body.copy(), 'tallies': self._tal.copy(),
+                'body': self._body_vec.copy(), 'tallies': self._tal_vec.copy(),
                 'dt': np.array(self.dt), 'width': np.array(self.walls.width),
                 'periodic_x': np.array(self.walls.periodic_x)}
 
@@ -699,7 +710,7 @@ class Engine:
         n = s['radius'].shape[0]
         shapes = {'pos': (n, 2), 'vel': (n, 2), 'omega': (n,), 'mass': (n,), 'acc': (n, 2),
                   'alpha': (n,), 'hist_wall': (n, 3), 'hist_body': (n, 2), 'plate_u': (n, 2),
-                  'body': (K.B_SIZE,), 'tallies': (K.T_SIZE,)}
+                  'body': (BODY_SIZE,), 'tallies': (TALLY_SIZE,)}
         for k, shape in shapes.items():
             if s[k].shape != shape:
                 raise EngineConfigError(f'state[{k!r}] has shape {s[k].shape}, need {shape}')
@@ -718,8 +729,8 @@ class Engine:
         if fprev is None or fprev.shape != (n, 3):
             fprev = np.zeros((n, 3))
         self._fprev = fprev.astype(np.float64).copy()
-        self._body = s['body'].astype(np.float64).copy()
-        self._tal = s['tallies'].astype(np.float64).copy()
+        self._set_body_vector(s['body'].astype(np.float64).copy())
+        self._set_tally_vector(s['tallies'].astype(np.float64).copy())
         self._plate_springs()
         cell = 2.0 * float(self._rad.max()) + self._skin
         self._cell = max(self._cell, cell)

@@ -1,11 +1,14 @@
 """Private numba kernels of the DEM engine (2D disks, Hertz with tangential history).
 
-Never call these directly: `engine.Engine` validates the inputs and owns the arrays. Kernels
-never raise; they return status codes. Race-free and deterministic by construction:
+Never call these directly: `engine.Engine` validates the inputs and owns the arrays. The
+arguments are the named structures of `layout` (shapes and units documented there). Kernels
+never raise; they return status codes and the grain/pair involved. Race-free and
+deterministic by construction:
 - pair forces are computed once per pair and stored in the pair's own slot;
 - each grain sums its own pairs in a fixed order (the incidence list, ascending pair index);
 - every reduction (energies, maxima) is done per fixed chunk (NCHUNK, independent of the
   thread count) and the chunk partials are summed serially in chunk order.
+Parallel kernels unpack the tuples into locals before their `prange` loop (see `layout`).
 """
 
 from __future__ import annotations
@@ -15,79 +18,55 @@ import math
 from numba import njit, prange
 import numpy as np
 
-NCHUNK = 64
-
-# ---- cp: contact/config parameters (float64 array)
-CP_KN, CP_KT, CP_GN, CP_GT, CP_MU, CP_MODE, CP_ALPHA, CP_ETAT = 0, 1, 2, 3, 4, 5, 6, 7
-CP_DT, CP_GX, CP_GY, CP_WIDTH, CP_PERIODIC, CP_FLOOR, CP_SIDEWALLS = 8, 9, 10, 11, 12, 13, 14
-CP_PLATE, CP_SKIN, CP_OVLIM, CP_SYNC, CP_ETOL, CP_EABS, CP_EGUARD = 15, 16, 17, 18, 19, 20, 21
-CP_BLSTALL = 22
-CP_SIZE = 24
-
-# ---- body: the intruder state (float64 array)
-B_COMX, B_COMY, B_TH, B_VX, B_VY, B_OM, B_M, B_I = 0, 1, 2, 3, 4, 5, 6, 7
-B_OFFX, B_OFFY, B_R, B_BLANG, B_BLDIST, B_RB, B_FROZEN, B_PRESENT = 8, 9, 10, 11, 12, 13, 14, 15
-B_AX, B_AY, B_AL, B_FX, B_FY, B_TQ, B_TQBL, B_FNBL = 16, 17, 18, 19, 20, 21, 22, 23
-B_HW = 24            # 6 wall histories: disk floor/left/right, bladder floor/left/right
-B_RB0, B_RB1, B_RAMP_K, B_RAMP_N = 30, 31, 32, 33   # bladder ramp within one step() call
-B_DCX, B_DCY, B_RB_BUILD = 34, 35, 36             # disk-centre displacement since build
-B_FXP, B_FYP, B_TQP = 37, 38, 39                  # contact force/torque of the previous step
-B_BLOV, B_STALLS = 40, 41      # worst grain overlap on the bladder / r; steps growth stalled
-B_SIZE = 48
-
-# ---- tal: energy tallies (float64 array)
-T_WDAMP, T_WFRIC, T_WPLATE, T_WIN, T_ET, T_EP, T_EN, T_TIME = 0, 1, 2, 3, 4, 5, 6, 7
-T_STEP, T_EREF, T_EMAX, T_WDISS = 8, 9, 10, 11
-T_SIZE = 16
+from .layout import NCHUNK, BodyPose, Reduced
 
 # ---- status codes
 ST_OK, ST_REBUILD, ST_OVERLAP, ST_NONFINITE, ST_DISPLACEMENT, ST_ENERGY = 0, 1, 2, 3, 4, 5
 
-# ---- sample columns
+# ---- who: the other party of a contact in the overlap report (besides grain indices)
+WHO_INTRUDER = -2
+WHO_WALL = -3
+
+# ---- sample columns (the row layout written by run_steps)
 SAMPLE_COLUMNS = ('time', 'x', 'y', 'theta', 'vx', 'vy', 'omega', 'fx', 'fy', 'torque',
                   'bladder_torque', 'bladder_radius', 'kinetic', 'gravitational', 'elastic',
                   'damping_work', 'friction_work', 'plate_work', 'input_work', 'total',
                   'dissipated')
 NSAMPLE = len(SAMPLE_COLUMNS)
 
-# ---- chunk partials
-C_PD, C_PT, C_ET, C_EN, C_OV, C_OVARG, C_PP, C_EP, C_DISP, C_BAD = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
-C_PW, C_BLOV = 10, 11
-C_SIZE = 12
-
 
 @njit(inline='always', cache=True)
-def _contact(nx, ny, hx, hy, delta, vrx, vry, wsum, reff, meff, s, cp, update):
+def _contact(nx, ny, hx, hy, delta, vrx, vry, wsum, reff, meff, s, law, update):
     """One Hertz contact, LAMMPS gran/hertz/history. n from j to i (unit), h: the half-step
     normal for the history increment (synchronized Verlet), vr = v_i - v_j at the contact
     (without spins), wsum = r_i w_i + r_j w_j. Returns the normal force (>= 0) and the
     tangential force along t = z x n on i, the new history, elastic normal energy,
     tangential spring energy, normal-damping dissipation rate and tangential power."""
-    kn = cp[CP_KN]
+    kn = law.kn
     tx = -ny
     ty = nx
     vn = vrx * nx + vry * ny
     vt = vrx * tx + vry * ty - wsum
     poly = math.sqrt(delta * reff)
-    if cp[CP_MODE] == 0.0:
-        dampn = meff * cp[CP_GN] * poly
-        dampt = meff * cp[CP_GT] * poly
+    if not law.tsuji:
+        dampn = meff * law.gamma_n * poly
+        dampt = meff * law.gamma_t * poly
     else:
-        dampn = cp[CP_ALPHA] * math.sqrt(meff * 1.5 * kn * poly)
-        dampt = cp[CP_ETAT] * dampn
+        dampn = law.tsuji_alpha * math.sqrt(meff * 1.5 * kn * poly)
+        dampt = law.tangential_damping_ratio * dampn
     fel = kn * poly * delta
     fn = fel - dampn * vn
     if fn < 0.0:
         fn = 0.0                     # limit_damping: no attraction
     if update:
-        if cp[CP_SYNC] != 0.0:
+        if law.synchronized:
             vth = -vrx * hy + vry * hx - wsum
         else:
             vth = vt
-        s = s + vth * cp[CP_DT]
-    ktp = cp[CP_KT] * poly
+        s = s + vth * law.dt
+    ktp = law.kt * poly
     ft = -(ktp * s + dampt * vt)
-    fcap = cp[CP_MU] * fn
+    fcap = law.mu * fn
     aft = abs(ft)
     if aft > fcap:
         if s != 0.0 and ktp > 0.0:
@@ -105,13 +84,25 @@ def _contact(nx, ny, hx, hy, delta, vrx, vry, wsum, reff, meff, s, cp, update):
 
 
 @njit(parallel=True, cache=True)
-def pair_pass(npairs, pi, pj, pos, vel, om, rad, mass, hist, cp, update,
-              pf, ptq, pvir, pfn, csum):
-    """Forces of all grain-grain pairs into their own slots; chunk partials into csum."""
-    half = 0.5 * cp[CP_DT]
-    width = cp[CP_WIDTH]
-    periodic = cp[CP_PERIODIC] != 0.0
-    sync = cp[CP_SYNC] != 0.0
+def pair_pass(grains, pairs, law, settings, update, partials):
+    """Forces of all grain-grain pairs into their own slots; chunk partials."""
+    npairs = pairs.i.shape[0]
+    pi = pairs.i
+    pj = pairs.j
+    hist = pairs.hist
+    pf = pairs.force
+    ptq = pairs.torque
+    pvir = pairs.virial
+    pfn = pairs.fn
+    pos = grains.pos
+    vel = grains.vel
+    om = grains.omega
+    rad = grains.radius
+    mass = grains.mass
+    half = 0.5 * settings.dt
+    width = settings.width
+    periodic = settings.periodic
+    sync = law.synchronized
     for c in prange(NCHUNK):
         a = (c * npairs) // NCHUNK
         b = ((c + 1) * npairs) // NCHUNK
@@ -159,7 +150,7 @@ def pair_pass(npairs, pi, pj, pos, vel, om, rad, mass, hist, cp, update,
             reff = rad[i] * rad[j] / rs
             meff = mass[i] * mass[j] / (mass[i] + mass[j])
             fn, ft, s, en, et, pd, pt = _contact(nx, ny, hx, hy, delta, vrx, vry, wsum,
-                                                 reff, meff, hist[p], cp, update)
+                                                 reff, meff, hist[p], law, update)
             hist[p] = s
             pf[p, 0] = fn * nx - ft * ny
             pf[p, 1] = fn * ny + ft * nx
@@ -176,63 +167,94 @@ def pair_pass(npairs, pi, pj, pos, vel, om, rad, mass, hist, cp, update,
             s_pt += pt
             s_et += et
             s_en += en
-        csum[c, C_PD] = s_pd
-        csum[c, C_PT] = s_pt
-        csum[c, C_ET] = s_et
-        csum[c, C_EN] = s_en
-        csum[c, C_OV] = ovmax
-        csum[c, C_OVARG] = ovarg
+        partials[c].damping_power = s_pd
+        partials[c].tangential_power = s_pt
+        partials[c].elastic_tangential = s_et
+        partials[c].elastic_normal = s_en
+        partials[c].overlap = ovmax
+        partials[c].overlap_arg = ovarg
 
 
 @njit(cache=True)
-def body_geometry(body, dt, bg):
-    """Disk and bladder centres at the full and the half step, into bg (see layout below)."""
-    half = 0.5 * dt
-    th = body[B_TH]
+def disk_centre(body):
+    """The intruder's disk (geometric) centre (m) from its centre of mass and angle."""
+    b = body[0]
+    th = b.theta
     c = math.cos(th)
     s = math.sin(th)
-    ox = body[B_OFFX]
-    oy = body[B_OFFY]
+    cx = b.com_x - (c * b.offset_x - s * b.offset_y)
+    cy = b.com_y - (s * b.offset_x + c * b.offset_y)
+    return cx, cy
+
+
+@njit(cache=True)
+def body_pose(body, dt):
+    """Disk and bladder centres at the full and the half step (`BodyPose`)."""
+    b = body[0]
+    half = 0.5 * dt
+    th = b.theta
+    c = math.cos(th)
+    s = math.sin(th)
+    ox = b.offset_x
+    oy = b.offset_y
     # disk centre = com - Rot(th) off
-    cx = body[B_COMX] - (c * ox - s * oy)
-    cy = body[B_COMY] - (s * ox + c * oy)
-    thh = th - body[B_OM] * half
+    cx = b.com_x - (c * ox - s * oy)
+    cy = b.com_y - (s * ox + c * oy)
+    thh = th - b.omega * half
     ch = math.cos(thh)
     sh = math.sin(thh)
-    comhx = body[B_COMX] - body[B_VX] * half
-    comhy = body[B_COMY] - body[B_VY] * half
+    comhx = b.com_x - b.vx * half
+    comhy = b.com_y - b.vy * half
     chx = comhx - (ch * ox - sh * oy)
     chy = comhy - (sh * ox + ch * oy)
-    ang = th + body[B_BLANG]
-    angh = thh + body[B_BLANG]
-    dist = body[B_BLDIST]
-    bg[0] = cx
-    bg[1] = cy
-    bg[2] = chx
-    bg[3] = chy
-    bg[4] = cx + dist * math.cos(ang)
-    bg[5] = cy + dist * math.sin(ang)
-    bg[6] = chx + dist * math.cos(angh)
-    bg[7] = chy + dist * math.sin(angh)
-    bg[8] = body[B_R]
-    bg[9] = body[B_RB]
-    bg[10] = body[B_COMX]
-    bg[11] = body[B_COMY]
-    bg[12] = body[B_VX]
-    bg[13] = body[B_VY]
-    bg[14] = body[B_OM]
-    bg[15] = body[B_M]
+    ang = th + b.bladder_angle
+    angh = thh + b.bladder_angle
+    dist = b.bladder_distance
+    return BodyPose(disk_x=cx, disk_y=cy, disk_half_x=chx, disk_half_y=chy,
+                    bladder_x=cx + dist * math.cos(ang), bladder_y=cy + dist * math.sin(ang),
+                    bladder_half_x=chx + dist * math.cos(angh),
+                    bladder_half_y=chy + dist * math.sin(angh), radius=b.radius,
+                    bladder_radius=b.bladder_radius, com_x=b.com_x, com_y=b.com_y, vx=b.vx,
+                    vy=b.vy, omega=b.omega, mass=b.mass)
 
 
 @njit(parallel=True, cache=True)
-def body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
-              nf, ntq, nvir, nbt, nbb, nfb, csum):
+def body_pass(grains, near, pose, law, settings, update, partials):
     """Grain-intruder (disk and bladder) contacts of the grains in the near list."""
-    half = 0.5 * cp[CP_DT]
-    width = cp[CP_WIDTH]
-    periodic = cp[CP_PERIODIC] != 0.0
-    sync = cp[CP_SYNC] != 0.0
-    mbody = bg[15]
+    nnear = near.grain.shape[0]
+    grain = near.grain
+    hb = near.hist
+    nf = near.force
+    ntq = near.torque
+    nvir = near.virial
+    nbt = near.body_torque
+    nbb = near.bladder_torque
+    nfb = near.bladder_fn
+    pos = grains.pos
+    vel = grains.vel
+    om = grains.omega
+    rad = grains.radius
+    mass = grains.mass
+    half = 0.5 * settings.dt
+    width = settings.width
+    periodic = settings.periodic
+    sync = law.synchronized
+    disk_x = pose.disk_x
+    disk_y = pose.disk_y
+    disk_half_x = pose.disk_half_x
+    disk_half_y = pose.disk_half_y
+    bladder_x = pose.bladder_x
+    bladder_y = pose.bladder_y
+    bladder_half_x = pose.bladder_half_x
+    bladder_half_y = pose.bladder_half_y
+    radius = pose.radius
+    bladder_radius = pose.bladder_radius
+    com_x = pose.com_x
+    com_y = pose.com_y
+    body_vx = pose.vx
+    body_vy = pose.vy
+    body_om = pose.omega
+    mbody = pose.mass
     for c in prange(NCHUNK):
         a = (c * nnear) // NCHUNK
         b = ((c + 1) * nnear) // NCHUNK
@@ -244,7 +266,7 @@ def body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
         ovarg = -1
         blov = 0.0
         for q in range(a, b):
-            k = near[q]
+            k = grain[q]
             fxs = 0.0
             fys = 0.0
             tq = 0.0
@@ -254,20 +276,20 @@ def body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
             fnb = 0.0
             for part in range(2):
                 if part == 0:
-                    ccx = bg[0]
-                    ccy = bg[1]
-                    chx = bg[2]
-                    chy = bg[3]
-                    rr = bg[8]
+                    ccx = disk_x
+                    ccy = disk_y
+                    chx = disk_half_x
+                    chy = disk_half_y
+                    rr = radius
                 else:
-                    rr = bg[9]
+                    rr = bladder_radius
                     if rr <= 0.0:
                         hb[k, 1] = 0.0
                         continue
-                    ccx = bg[4]
-                    ccy = bg[5]
-                    chx = bg[6]
-                    chy = bg[7]
+                    ccx = bladder_x
+                    ccy = bladder_y
+                    chx = bladder_half_x
+                    chy = bladder_half_y
                 dx = pos[k, 0] - ccx
                 dy = pos[k, 1] - ccy
                 if periodic:
@@ -285,10 +307,10 @@ def body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
                 ny = dy / d
                 delta = rs - d
                 # body surface point relative to the centre of mass
-                rx = ccx - bg[10] + rr * nx
-                ry = ccy - bg[11] + rr * ny
-                vpx = bg[12] - bg[14] * ry
-                vpy = bg[13] + bg[14] * rx
+                rx = ccx - com_x + rr * nx
+                ry = ccy - com_y + rr * ny
+                vpx = body_vx - body_om * ry
+                vpy = body_vy + body_om * rx
                 vrx = vel[k, 0] - vpx
                 vry = vel[k, 1] - vpy
                 wsum = rad[k] * om[k]
@@ -304,7 +326,7 @@ def body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
                 reff = rad[k] * rr / rs
                 meff = mass[k] * mbody / (mass[k] + mbody)
                 fn, ft, s, en, et, pd, pt = _contact(nx, ny, hx, hy, delta, vrx, vry, wsum,
-                                                     reff, meff, hb[k, part], cp, update)
+                                                     reff, meff, hb[k, part], law, update)
                 hb[k, part] = s
                 fx = fn * nx - ft * ny
                 fy = fn * ny + ft * nx
@@ -335,41 +357,49 @@ def body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
             nbt[q] = bt
             nbb[q] = bb
             nfb[q] = fnb
-        csum[c, C_BLOV] = blov
-        csum[c, C_PD] = s_pd
-        csum[c, C_PT] = s_pt
-        csum[c, C_ET] = s_et
-        csum[c, C_EN] = s_en
-        csum[c, C_OV] = ovmax
-        csum[c, C_OVARG] = ovarg
+        partials[c].bladder_overlap = blov
+        partials[c].damping_power = s_pd
+        partials[c].tangential_power = s_pt
+        partials[c].elastic_tangential = s_et
+        partials[c].elastic_normal = s_en
+        partials[c].overlap = ovmax
+        partials[c].overlap_arg = ovarg
 
 
 @njit(cache=True)
-def body_walls(body, bg, cp, update, out):
+def body_walls(body, pose, law, settings, update):
     """Intruder disk and bladder against floor and side walls (serial; 6 contacts at most).
 
-    out: [fx, fy, torque about com, pd, pt, et, en, ovmax]."""
-    for k in range(8):
-        out[k] = 0.0
-    nwall = 3 if cp[CP_SIDEWALLS] != 0.0 else 1
+    Returns (fx, fy, torque about the com, damping power, tangential power, elastic
+    tangential, elastic normal, largest overlap / disk radius)."""
+    b = body[0]
+    fx_sum = 0.0
+    fy_sum = 0.0
+    tq_sum = 0.0
+    pd_sum = 0.0
+    pt_sum = 0.0
+    et_sum = 0.0
+    en_sum = 0.0
+    ov_max = 0.0
+    nwall = 3 if settings.side_walls else 1
     for part in range(2):
         if part == 0:
-            ccx = bg[0]
-            ccy = bg[1]
-            rr = bg[8]
+            ccx = pose.disk_x
+            ccy = pose.disk_y
+            rr = pose.radius
         else:
-            rr = bg[9]
-            ccx = bg[4]
-            ccy = bg[5]
+            rr = pose.bladder_radius
+            ccx = pose.bladder_x
+            ccy = pose.bladder_y
         for w in range(3):
-            hidx = B_HW + 3 * part + w
+            hidx = 3 * part + w
             if w >= nwall or rr <= 0.0:
-                body[hidx] = 0.0
+                b.wall_hist[hidx] = 0.0
                 continue
             if w == 0:
                 nx = 0.0
                 ny = 1.0
-                gap = ccy - cp[CP_FLOOR]
+                gap = ccy - settings.floor_y
             elif w == 1:
                 nx = 1.0
                 ny = 0.0
@@ -377,50 +407,75 @@ def body_walls(body, bg, cp, update, out):
             else:
                 nx = -1.0
                 ny = 0.0
-                gap = cp[CP_WIDTH] - ccx
+                gap = settings.width - ccx
             delta = rr - gap
             if delta <= 0.0:
-                body[hidx] = 0.0
+                b.wall_hist[hidx] = 0.0
                 continue
-            rx = ccx - bg[10] - rr * nx
-            ry = ccy - bg[11] - rr * ny
-            vpx = bg[12] - bg[14] * ry
-            vpy = bg[13] + bg[14] * rx
+            rx = ccx - pose.com_x - rr * nx
+            ry = ccy - pose.com_y - rr * ny
+            vpx = pose.vx - pose.omega * ry
+            vpy = pose.vy + pose.omega * rx
             fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vpx, vpy, 0.0,
-                                                 rr, bg[15], body[hidx], cp, update)
-            body[hidx] = s
+                                                 rr, pose.mass, b.wall_hist[hidx], law, update)
+            b.wall_hist[hidx] = s
             fx = fn * nx - ft * ny
             fy = fn * ny + ft * nx
-            out[0] += fx
-            out[1] += fy
-            out[2] += rx * fy - ry * fx
-            out[3] += pd
-            out[4] += pt
-            out[5] += et
-            out[6] += en
-            ov = delta / bg[8]
-            if ov > out[7]:
-                out[7] = ov
+            fx_sum += fx
+            fy_sum += fy
+            tq_sum += rx * fy - ry * fx
+            pd_sum += pd
+            pt_sum += pt
+            et_sum += et
+            en_sum += en
+            ov = delta / pose.radius
+            if ov > ov_max:
+                ov_max = ov
+    return fx_sum, fy_sum, tq_sum, pd_sum, pt_sum, et_sum, en_sum, ov_max
 
 
 @njit(parallel=True, cache=True)
-def grain_pass(n, pos, vel, om, rad, mass, inv_m, inv_i, acc, alpha, disp, hw, up, kp, cpl,
-               inc_start, inc_pair, pi, pf, ptq, pvir, near_slot, nf, ntq, nvir, cp, update,
-               kick, fprev, csum):
+def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
     """Per grain: sum its pairs (fixed order), intruder, walls, plate friction and gravity;
     new accelerations; the second half kick (if kick); checks; chunk partials.
 
     The work of all non-gravity forces on the grain over the step is taken as the trapezoid
     0.5 (F_n + F_n+1) . v_n+1/2 dt (+ torque), which is what velocity Verlet's kinetic
-    energy change is to O(dt^3): fprev keeps F_n."""
-    dt = cp[CP_DT]
+    energy change is to O(dt^3): force_prev keeps F_n."""
+    n = grains.pos.shape[0]
+    pos = grains.pos
+    vel = grains.vel
+    om = grains.omega
+    rad = grains.radius
+    mass = grains.mass
+    inv_m = grains.inv_mass
+    inv_i = grains.inv_inertia
+    acc = grains.acc
+    alpha = grains.alpha
+    disp = grains.disp
+    hw = grains.wall_hist
+    up = grains.plate_u
+    kp = grains.plate_k
+    cpl = grains.plate_c
+    fprev = grains.force_prev
+    inc_start = pairs.inc_start
+    inc_pair = pairs.inc
+    pi = pairs.i
+    pf = pairs.force
+    ptq = pairs.torque
+    pvir = pairs.virial
+    near_slot = near.slot
+    nf = near.force
+    ntq = near.torque
+    nvir = near.virial
+    dt = settings.dt
     half = 0.5 * dt
-    gx = cp[CP_GX]
-    gy = cp[CP_GY]
-    sidewalls = cp[CP_SIDEWALLS] != 0.0
-    plate = cp[CP_PLATE]
-    floor = cp[CP_FLOOR]
-    width = cp[CP_WIDTH]
+    gx = settings.gravity_x
+    gy = settings.gravity_y
+    sidewalls = settings.side_walls
+    plate = settings.plate
+    floor = settings.floor_y
+    width = settings.width
     for c in prange(NCHUNK):
         a = (c * n) // NCHUNK
         b = ((c + 1) * n) // NCHUNK
@@ -479,7 +534,7 @@ def grain_pass(n, pos, vel, om, rad, mass, inv_m, inv_i, acc, alpha, disp, hw, u
                     continue
                 fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vel[i, 0],
                                                      vel[i, 1], r * om[i], r, mass[i],
-                                                     hw[i, w], cp, update)
+                                                     hw[i, w], law, update)
                 hw[i, w] = s
                 fx += fn * nx - ft * ny
                 fy += fn * ny + ft * nx
@@ -554,26 +609,33 @@ def grain_pass(n, pos, vel, om, rad, mass, inv_m, inv_i, acc, alpha, disp, hw, u
                 tot = pos[i, 0] + pos[i, 1] + vel[i, 0] + vel[i, 1] + ax + ay + om[i] + al
                 if not math.isfinite(tot):
                     bad = i
-        csum[c, C_PD] = s_pd
-        csum[c, C_PT] = s_pt
-        csum[c, C_ET] = s_et
-        csum[c, C_EN] = s_en
-        csum[c, C_OV] = ovmax
-        csum[c, C_OVARG] = ovarg
-        csum[c, C_PP] = s_pp
-        csum[c, C_EP] = s_ep
-        csum[c, C_DISP] = math.sqrt(dmax)
-        csum[c, C_BAD] = bad
-        csum[c, C_PW] = s_pw
+        partials[c].damping_power = s_pd
+        partials[c].tangential_power = s_pt
+        partials[c].elastic_tangential = s_et
+        partials[c].elastic_normal = s_en
+        partials[c].overlap = ovmax
+        partials[c].overlap_arg = ovarg
+        partials[c].plate_power = s_pp
+        partials[c].elastic_plate = s_ep
+        partials[c].disp = math.sqrt(dmax)
+        partials[c].bad = bad
+        partials[c].contact_power = s_pw
 
 
 @njit(parallel=True, cache=True)
-def drift_pass(n, pos, vel, om, acc, alpha, disp, cp, csum):
+def drift_pass(grains, settings, partials):
     """First half kick and drift; periodic wrap; the largest single-step displacement."""
-    dt = cp[CP_DT]
+    n = grains.pos.shape[0]
+    pos = grains.pos
+    vel = grains.vel
+    om = grains.omega
+    acc = grains.acc
+    alpha = grains.alpha
+    disp = grains.disp
+    dt = settings.dt
     half = 0.5 * dt
-    width = cp[CP_WIDTH]
-    periodic = cp[CP_PERIODIC] != 0.0
+    width = settings.width
+    periodic = settings.periodic
     for c in prange(NCHUNK):
         a = (c * n) // NCHUNK
         b = ((c + 1) * n) // NCHUNK
@@ -601,16 +663,21 @@ def drift_pass(n, pos, vel, om, acc, alpha, disp, cp, csum):
             if st > smax:
                 smax = st
                 arg = i
-        csum[c, C_DISP] = math.sqrt(smax)
-        csum[c, C_BAD] = arg
+        partials[c].disp = math.sqrt(smax)
+        partials[c].bad = arg
 
 
 @njit(cache=True)
-def grain_energy(n, pos, vel, om, rad, mass, gx, gy):
+def grain_energy(grains, gx, gy):
     """(kinetic, gravitational) energy of the grains (J), serial fixed order."""
+    pos = grains.pos
+    vel = grains.vel
+    om = grains.omega
+    rad = grains.radius
+    mass = grains.mass
     ek = 0.0
     eg = 0.0
-    for i in range(n):
+    for i in range(pos.shape[0]):
         ek += 0.5 * mass[i] * (vel[i, 0] ** 2 + vel[i, 1] ** 2)
         ek += 0.25 * mass[i] * rad[i] * rad[i] * om[i] * om[i]
         eg -= mass[i] * (gx * pos[i, 0] + gy * pos[i, 1])
@@ -620,40 +687,56 @@ def grain_energy(n, pos, vel, om, rad, mass, gx, gy):
 @njit(cache=True)
 def body_energy(body, gx, gy):
     """(kinetic, gravitational) energy of the intruder (J)."""
-    if body[B_PRESENT] == 0.0:
+    b = body[0]
+    if b.present == 0.0:
         return 0.0, 0.0
-    ek = 0.5 * body[B_M] * (body[B_VX] ** 2 + body[B_VY] ** 2)
-    ek += 0.5 * body[B_I] * body[B_OM] ** 2
-    eg = -body[B_M] * (gx * body[B_COMX] + gy * body[B_COMY])
+    ek = 0.5 * b.mass * (b.vx ** 2 + b.vy ** 2)
+    ek += 0.5 * b.inertia * b.omega ** 2
+    eg = -b.mass * (gx * b.com_x + gy * b.com_y)
     return ek, eg
 
 
 @njit(cache=True)
-def compute_forces(n, npairs, nnear, pos, vel, om, rad, mass, inv_m, inv_i, acc, alpha, disp,
-                   hw, up, kp, cpl, hist, pi, pj, inc_start, inc_pair, pf, ptq, pvir, pfn,
-                   near, near_slot, hb, nf, ntq, nvir, nbt, nbb, nfb, body, bg, cp, update,
-                   kick, fprev, csum_p, csum_b, csum_g, bw, red):
+def compute_forces(grains, pairs, near, body, law, settings, update, kick, partials):
     """All forces at the current positions (velocities = half step when update), the body's
-    contact force/torque, the grains' second half kick (if kick). red receives the reduced
-    [pd, pt, et, en, ovmax, ovarg_i, ovarg_j, pp, ep, dmax, bad] (fixed order)."""
-    pair_pass(npairs, pi, pj, pos, vel, om, rad, mass, hist, cp, update, pf, ptq, pvir, pfn,
-              csum_p)
-    present = body[B_PRESENT] != 0.0
+    contact force/torque, the grains' second half kick (if kick); returns `Reduced`."""
+    pair_part = partials.pairs
+    body_part = partials.body
+    grain_part = partials.grains
+    pair_pass(grains, pairs, law, settings, update, pair_part)
+    b = body[0]
+    present = b.present != 0.0
     if present:
-        body_geometry(body, cp[CP_DT], bg)
-        body_pass(nnear, near, pos, vel, om, rad, mass, hb, bg, cp, update,
-                  nf, ntq, nvir, nbt, nbb, nfb, csum_b)
-        body_walls(body, bg, cp, update, bw)
+        pose = body_pose(body, settings.dt)
+        body_pass(grains, near, pose, law, settings, update, body_part)
+        bw_fx, bw_fy, bw_tq, bw_pd, bw_pt, bw_et, bw_en, bw_ov = body_walls(
+            body, pose, law, settings, update)
     else:
         for c in range(NCHUNK):
-            for k in range(C_SIZE):
-                csum_b[c, k] = 0.0
-        for k in range(8):
-            bw[k] = 0.0
-    grain_pass(n, pos, vel, om, rad, mass, inv_m, inv_i, acc, alpha, disp, hw, up, kp, cpl,
-               inc_start, inc_pair, pi, pf, ptq, pvir, near_slot, nf, ntq, nvir, cp, update,
-               kick, fprev, csum_g)
+            body_part[c].damping_power = 0.0
+            body_part[c].tangential_power = 0.0
+            body_part[c].elastic_tangential = 0.0
+            body_part[c].elastic_normal = 0.0
+            body_part[c].overlap = 0.0
+            body_part[c].overlap_arg = 0.0
+            body_part[c].plate_power = 0.0
+            body_part[c].elastic_plate = 0.0
+            body_part[c].disp = 0.0
+            body_part[c].bad = 0.0
+            body_part[c].contact_power = 0.0
+            body_part[c].bladder_overlap = 0.0
+        bw_fx = 0.0
+        bw_fy = 0.0
+        bw_tq = 0.0
+        bw_pd = 0.0
+        bw_pt = 0.0
+        bw_et = 0.0
+        bw_en = 0.0
+        bw_ov = 0.0
+    grain_pass(grains, pairs, near, law, settings, update, kick, grain_part)
     # fixed-order reductions
+    pi = pairs.i
+    pj = pairs.j
     pd = 0.0
     pt = 0.0
     et = 0.0
@@ -668,280 +751,256 @@ def compute_forces(n, npairs, nnear, pos, vel, om, rad, mass, inv_m, inv_i, acc,
     pw = 0.0
     blov = 0.0
     for c in range(NCHUNK):
-        pw += csum_g[c, C_PW]
-        if present and csum_b[c, C_BLOV] > blov:
-            blov = csum_b[c, C_BLOV]
-        pd += csum_p[c, C_PD] + csum_b[c, C_PD] + csum_g[c, C_PD]
-        pt += csum_p[c, C_PT] + csum_b[c, C_PT] + csum_g[c, C_PT]
-        et += csum_p[c, C_ET] + csum_b[c, C_ET] + csum_g[c, C_ET]
-        en += csum_p[c, C_EN] + csum_b[c, C_EN] + csum_g[c, C_EN]
-        pp += csum_g[c, C_PP]
-        ep += csum_g[c, C_EP]
-        if csum_p[c, C_OV] > ovmax:
-            ovmax = csum_p[c, C_OV]
-            p = int(csum_p[c, C_OVARG])
+        cp = pair_part[c]
+        cb = body_part[c]
+        cg = grain_part[c]
+        pw += cg.contact_power
+        if present and cb.bladder_overlap > blov:
+            blov = cb.bladder_overlap
+        pd += cp.damping_power + cb.damping_power + cg.damping_power
+        pt += cp.tangential_power + cb.tangential_power + cg.tangential_power
+        et += cp.elastic_tangential + cb.elastic_tangential + cg.elastic_tangential
+        en += cp.elastic_normal + cb.elastic_normal + cg.elastic_normal
+        pp += cg.plate_power
+        ep += cg.elastic_plate
+        if cp.overlap > ovmax:
+            ovmax = cp.overlap
+            p = int(cp.overlap_arg)
             ov_i = pi[p]
             ov_j = pj[p]
-        if csum_b[c, C_OV] > ovmax:
-            ovmax = csum_b[c, C_OV]
-            ov_i = int(csum_b[c, C_OVARG])
-            ov_j = -2                     # -2: the intruder
-        if csum_g[c, C_OV] > ovmax:
-            ovmax = csum_g[c, C_OV]
-            ov_i = int(csum_g[c, C_OVARG])
-            ov_j = -3                     # -3: a wall
-        if csum_g[c, C_DISP] > dmax:
-            dmax = csum_g[c, C_DISP]
-        if bad < 0 and csum_g[c, C_BAD] >= 0:
-            bad = int(csum_g[c, C_BAD])
+        if cb.overlap > ovmax:
+            ovmax = cb.overlap
+            ov_i = int(cb.overlap_arg)
+            ov_j = WHO_INTRUDER
+        if cg.overlap > ovmax:
+            ovmax = cg.overlap
+            ov_i = int(cg.overlap_arg)
+            ov_j = WHO_WALL
+        if cg.disp > dmax:
+            dmax = cg.disp
+        if bad < 0 and cg.bad >= 0:
+            bad = int(cg.bad)
     # intruder totals: fixed order over the near list
-    fx = bw[0]
-    fy = bw[1]
-    tq = bw[2]
+    fx = bw_fx
+    fy = bw_fy
+    tq = bw_tq
     tqb = 0.0
     fnb = 0.0
     if present:
-        for q in range(nnear):
+        nf = near.force
+        nbt = near.body_torque
+        nbb = near.bladder_torque
+        nfb = near.bladder_fn
+        for q in range(near.grain.shape[0]):
             fx -= nf[q, 0]
             fy -= nf[q, 1]
             tq += nbt[q]
             tqb += nbb[q]
             fnb += nfb[q]
-        pd += bw[3]
-        pt += bw[4]
-        et += bw[5]
-        en += bw[6]
-        if bw[7] > ovmax:
-            ovmax = bw[7]
-            ov_i = -2
-            ov_j = -3
+        pd += bw_pd
+        pt += bw_pt
+        et += bw_et
+        en += bw_en
+        if bw_ov > ovmax:
+            ovmax = bw_ov
+            ov_i = WHO_INTRUDER
+            ov_j = WHO_WALL
     if present:
         if update:
-            pw += 0.5 * ((body[B_FXP] + fx) * body[B_VX] + (body[B_FYP] + fy) * body[B_VY]
-                         + (body[B_TQP] + tq) * body[B_OM])
-        body[B_FXP] = fx
-        body[B_FYP] = fy
-        body[B_TQP] = tq
-    body[B_BLOV] = blov
-    body[B_FX] = fx
-    body[B_FY] = fy
-    body[B_TQ] = tq
-    body[B_TQBL] = tqb
-    body[B_FNBL] = fnb
-    if present and body[B_FROZEN] == 0.0:
-        body[B_AX] = fx / body[B_M] + cp[CP_GX]
-        body[B_AY] = fy / body[B_M] + cp[CP_GY]
-        body[B_AL] = tq / body[B_I]
+            pw += 0.5 * ((b.fx_prev + fx) * b.vx + (b.fy_prev + fy) * b.vy
+                         + (b.torque_prev + tq) * b.omega)
+        b.fx_prev = fx
+        b.fy_prev = fy
+        b.torque_prev = tq
+    b.bladder_overlap = blov
+    b.fx = fx
+    b.fy = fy
+    b.torque = tq
+    b.bladder_torque = tqb
+    b.bladder_fn = fnb
+    if present and b.frozen == 0.0:
+        b.ax = fx / b.mass + settings.gravity_x
+        b.ay = fy / b.mass + settings.gravity_y
+        b.alpha = tq / b.inertia
     else:
-        body[B_AX] = 0.0
-        body[B_AY] = 0.0
-        body[B_AL] = 0.0
-    red[0] = pd
-    red[1] = pt
-    red[2] = et
-    red[3] = en
-    red[4] = ovmax
-    red[5] = ov_i
-    red[6] = ov_j
-    red[7] = pp
-    red[8] = ep
-    red[9] = dmax
-    red[10] = bad
-    red[11] = pw
+        b.ax = 0.0
+        b.ay = 0.0
+        b.alpha = 0.0
+    return Reduced(damping_power=pd, tangential_power=pt, elastic_tangential=et,
+                   elastic_normal=en, overlap=ovmax, overlap_i=ov_i, overlap_j=ov_j,
+                   plate_power=pp, elastic_plate=ep, max_disp=dmax, bad_grain=bad,
+                   contact_power=pw)
 
 
 @njit(cache=True)
-def _disk_centre(body):
-    th = body[B_TH]
-    c = math.cos(th)
-    s = math.sin(th)
-    cx = body[B_COMX] - (c * body[B_OFFX] - s * body[B_OFFY])
-    cy = body[B_COMY] - (s * body[B_OFFX] + c * body[B_OFFY])
-    return cx, cy
-
-
-@njit(cache=True)
-def total_energy(n, pos, vel, om, rad, mass, body, tal, cp):
-    """Total energy incl. dissipation tallies minus input work (J) and its scale (J)."""
-    ek, eg = grain_energy(n, pos, vel, om, rad, mass, cp[CP_GX], cp[CP_GY])
-    bk, bgr = body_energy(body, cp[CP_GX], cp[CP_GY])
-    eel = tal[T_EN] + tal[T_ET] + tal[T_EP]
-    diss = tal[T_WDISS]
-    tot = ek + bk + eg + bgr + eel + diss - tal[T_WIN]
-    scale = ek + bk + eel + abs(diss) + abs(tal[T_WIN])
+def total_energy(grains, body, tally, settings):
+    """Total energy incl. dissipation tallies minus input work (J), its scale (J), and the
+    kinetic, gravitational and elastic parts (J)."""
+    t = tally[0]
+    ek, eg = grain_energy(grains, settings.gravity_x, settings.gravity_y)
+    bk, bgr = body_energy(body, settings.gravity_x, settings.gravity_y)
+    eel = t.elastic_normal + t.elastic_tangential + t.elastic_plate
+    diss = t.dissipated
+    tot = ek + bk + eg + bgr + eel + diss - t.input_work
+    scale = ek + bk + eel + abs(diss) + abs(t.input_work)
     return tot, scale, ek + bk, eg + bgr, eel
 
 
 @njit(cache=True)
-def run_steps(n_steps, output_every, n, npairs, nnear, pos, vel, om, rad, mass, inv_m, inv_i,
-              acc, alpha, disp, hw, up, kp, cpl, hist, pi, pj, inc_start, inc_pair, pf, ptq,
-              pvir, pfn, near, near_slot, hb, nf, ntq, nvir, nbt, nbb, nfb, body, bg, cp, tal,
-              fprev, csum_p, csum_b, csum_g, bw, red, samples, info):
+def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, settings,
+              partials, samples):
     """Advance up to n_steps with the synchronized velocity Verlet scheme.
 
-    Returns (status, steps_done, samples_written); info receives [grain_i, grain_j, value].
-    Stops early with ST_REBUILD (consistent end-of-step state) when the next drift would
-    take a grain or the intruder beyond half the skin since the last neighbour build.
+    Returns (status, steps_done, samples_written, who_i, who_j, value): the grain (or -2
+    the intruder) and partner behind a guard and the value that tripped it. Stops early
+    with ST_REBUILD (consistent end-of-step state) when the next drift would take a grain
+    or the intruder beyond half the skin since the last neighbour build.
     """
-    dt = cp[CP_DT]
+    dt = settings.dt
     half = 0.5 * dt
-    skin_half = 0.5 * cp[CP_SKIN]
-    present = body[B_PRESENT] != 0.0
+    skin_half = 0.5 * settings.skin
+    b = body[0]
+    t = tally[0]
+    present = b.present != 0.0
+    drift_part = partials.grains
     nsamp = 0
     for k in range(n_steps):
         # ---- first half kick + drift
-        drift_pass(n, pos, vel, om, acc, alpha, disp, cp, csum_g)
+        drift_pass(grains, settings, drift_part)
         smax = 0.0
         sarg = -1
         for c in range(NCHUNK):
-            if csum_g[c, C_DISP] > smax:
-                smax = csum_g[c, C_DISP]
-                sarg = int(csum_g[c, C_BAD])
+            if drift_part[c].disp > smax:
+                smax = drift_part[c].disp
+                sarg = int(drift_part[c].bad)
         if smax > skin_half:
-            info[0] = sarg
-            info[1] = -1
-            info[2] = smax
-            return ST_DISPLACEMENT, k, nsamp
-        rb_old = body[B_RB]
+            return ST_DISPLACEMENT, k, nsamp, sarg, -1, smax
+        rb_old = b.bladder_radius
         if present:
-            cx0, cy0 = _disk_centre(body)
-            if body[B_FROZEN] == 0.0:
-                body[B_VX] += half * body[B_AX]
-                body[B_VY] += half * body[B_AY]
-                body[B_OM] += half * body[B_AL]
-                body[B_COMX] += body[B_VX] * dt
-                body[B_COMY] += body[B_VY] * dt
-                body[B_TH] += body[B_OM] * dt
-            if cp[CP_PERIODIC] != 0.0:
-                w = cp[CP_WIDTH]
-                if body[B_COMX] < 0.0:
-                    body[B_COMX] += w
+            cx0, cy0 = disk_centre(body)
+            if b.frozen == 0.0:
+                b.vx += half * b.ax
+                b.vy += half * b.ay
+                b.omega += half * b.alpha
+                b.com_x += b.vx * dt
+                b.com_y += b.vy * dt
+                b.theta += b.omega * dt
+            if settings.periodic:
+                w = settings.width
+                if b.com_x < 0.0:
+                    b.com_x += w
                     cx0 += w
-                elif body[B_COMX] >= w:
-                    body[B_COMX] -= w
+                elif b.com_x >= w:
+                    b.com_x -= w
                     cx0 -= w
-            cx1, cy1 = _disk_centre(body)
-            body[B_DCX] += cx1 - cx0
-            body[B_DCY] += cy1 - cy0
-            if body[B_RAMP_N] > 0.0:
+            cx1, cy1 = disk_centre(body)
+            b.moved_x += cx1 - cx0
+            b.moved_y += cy1 - cy0
+            if b.ramp_n > 0.0:
                 # growth stalls while a grain is pressed into the bladder beyond the limit:
                 # a pump cannot inflate against a jammed bed (the radius is kinematic here)
-                growing = body[B_RB1] > body[B_RB]
-                if growing and body[B_BLOV] > cp[CP_BLSTALL]:
-                    body[B_STALLS] += 1.0
+                growing = b.ramp_to > b.bladder_radius
+                if growing and b.bladder_overlap > settings.bladder_stall_overlap:
+                    b.stalled_steps += 1.0
                 else:
-                    body[B_RAMP_K] += 1.0
-                f = min(body[B_RAMP_K] / body[B_RAMP_N], 1.0)
-                body[B_RB] = body[B_RB0] + (body[B_RB1] - body[B_RB0]) * f
+                    b.ramp_k += 1.0
+                f = min(b.ramp_k / b.ramp_n, 1.0)
+                b.bladder_radius = b.ramp_from + (b.ramp_to - b.ramp_from) * f
             # work done by the growing bladder on the grains (input)
-            tal[T_WIN] += body[B_FNBL] * (body[B_RB] - rb_old)
+            t.input_work += b.bladder_fn * (b.bladder_radius - rb_old)
             if math.hypot(cx1 - cx0, cy1 - cy0) > skin_half:
-                info[0] = -2
-                info[1] = -1
-                info[2] = math.hypot(cx1 - cx0, cy1 - cy0)
-                return ST_DISPLACEMENT, k, nsamp
+                return (ST_DISPLACEMENT, k, nsamp, WHO_INTRUDER, -1,
+                        math.hypot(cx1 - cx0, cy1 - cy0))
         # ---- forces at t + dt, second half kick of the grains
-        et_old = tal[T_ET]
-        ep_old = tal[T_EP]
-        en_old = tal[T_EN]
-        compute_forces(n, npairs, nnear, pos, vel, om, rad, mass, inv_m, inv_i, acc, alpha,
-                       disp, hw, up, kp, cpl, hist, pi, pj, inc_start, inc_pair, pf, ptq,
-                       pvir, pfn, near, near_slot, hb, nf, ntq, nvir, nbt, nbb, nfb, body, bg,
-                       cp, True, True, fprev, csum_p, csum_b, csum_g, bw, red)
+        et_old = t.elastic_tangential
+        ep_old = t.elastic_plate
+        en_old = t.elastic_normal
+        red = compute_forces(grains, pairs, near, body, law, settings, True, True, partials)
         # body work rates use the half-step body velocity; add them before the kick
-        if present and body[B_FROZEN] == 0.0:
-            body[B_VX] += half * body[B_AX]
-            body[B_VY] += half * body[B_AY]
-            body[B_OM] += half * body[B_AL]
+        if present and b.frozen == 0.0:
+            b.vx += half * b.ax
+            b.vy += half * b.ay
+            b.omega += half * b.alpha
         # ---- tallies: damping and friction work (J, dissipated counted positive)
-        tal[T_WDAMP] += red[0] * dt
-        tal[T_ET] = red[2]
-        tal[T_EN] = red[3]
-        tal[T_EP] = red[8]
-        tal[T_WPLATE] += -red[7] * dt - (red[8] - ep_old)
+        t.damping_work += red.damping_power * dt
+        t.elastic_tangential = red.elastic_tangential
+        t.elastic_normal = red.elastic_normal
+        t.elastic_plate = red.elastic_plate
+        t.plate_work += -red.plate_power * dt - (red.elastic_plate - ep_old)
         # everything the contacts did not store: second order, closes the energy balance
-        tal[T_WDISS] += -red[11] * dt - (red[2] + red[3] + red[8] - et_old - en_old - ep_old)
+        t.dissipated += -red.contact_power * dt - (
+            red.elastic_tangential + red.elastic_normal + red.elastic_plate - et_old - en_old
+            - ep_old)
         # friction (sliding + tangential damping + stiffness change) is the remainder
-        tal[T_WFRIC] = tal[T_WDISS] - tal[T_WDAMP] - tal[T_WPLATE]
-        tal[T_TIME] += dt
-        tal[T_STEP] += 1.0
+        t.friction_work = t.dissipated - t.damping_work - t.plate_work
+        t.time += dt
+        t.step += 1.0
         # ---- guards
-        if red[10] >= 0:
-            info[0] = red[10]
-            info[1] = -1
-            info[2] = np.nan
-            return ST_NONFINITE, k + 1, nsamp
+        if red.bad_grain >= 0:
+            return ST_NONFINITE, k + 1, nsamp, red.bad_grain, -1, np.nan
         if present:
-            tot = body[B_COMX] + body[B_COMY] + body[B_TH] + body[B_VX] + body[B_VY]
-            tot += body[B_OM] + body[B_FX] + body[B_FY] + body[B_TQ]
+            tot = b.com_x + b.com_y + b.theta + b.vx + b.vy
+            tot += b.omega + b.fx + b.fy + b.torque
             if not math.isfinite(tot):
-                info[0] = -2
-                info[1] = -1
-                info[2] = np.nan
-                return ST_NONFINITE, k + 1, nsamp
-        if red[4] > cp[CP_OVLIM]:
-            info[0] = red[5]
-            info[1] = red[6]
-            info[2] = red[4]
-            return ST_OVERLAP, k + 1, nsamp
+                return ST_NONFINITE, k + 1, nsamp, WHO_INTRUDER, -1, np.nan
+        if red.overlap > settings.overlap_limit:
+            return ST_OVERLAP, k + 1, nsamp, red.overlap_i, red.overlap_j, red.overlap
         # ---- samples and energy guard
-        step = int(tal[T_STEP])
+        step = int(t.step)
         if output_every > 0 and step % output_every == 0:
-            tot, scale, ekin, egrav, eel = total_energy(n, pos, vel, om, rad, mass, body, tal,
-                                                        cp)
+            tot, scale, ekin, egrav, eel = total_energy(grains, body, tally, settings)
             if nsamp < samples.shape[0]:
                 row = samples[nsamp]
-                cx, cy = _disk_centre(body)
-                th = body[B_TH]
-                ox = body[B_OFFX]
-                oy = body[B_OFFY]
+                cx, cy = disk_centre(body)
+                th = b.theta
+                ox = b.offset_x
+                oy = b.offset_y
                 # disk-centre velocity = v_com - omega z x (Rot(th) off)
                 rox = math.cos(th) * ox - math.sin(th) * oy
                 roy = math.sin(th) * ox + math.cos(th) * oy
-                row[0] = tal[T_TIME]
+                # columns in SAMPLE_COLUMNS order
+                row[0] = t.time
                 row[1] = cx
                 row[2] = cy
                 row[3] = th
-                row[4] = body[B_VX] + body[B_OM] * roy
-                row[5] = body[B_VY] - body[B_OM] * rox
-                row[6] = body[B_OM]
-                row[7] = body[B_FX]
-                row[8] = body[B_FY]
-                row[9] = body[B_TQ]
-                row[10] = body[B_TQBL]
-                row[11] = body[B_RB]
+                row[4] = b.vx + b.omega * roy
+                row[5] = b.vy - b.omega * rox
+                row[6] = b.omega
+                row[7] = b.fx
+                row[8] = b.fy
+                row[9] = b.torque
+                row[10] = b.bladder_torque
+                row[11] = b.bladder_radius
                 row[12] = ekin
                 row[13] = egrav
                 row[14] = eel
-                row[15] = tal[T_WDAMP]
-                row[16] = tal[T_WFRIC]
-                row[17] = tal[T_WPLATE]
-                row[18] = tal[T_WIN]
+                row[15] = t.damping_work
+                row[16] = t.friction_work
+                row[17] = t.plate_work
+                row[18] = t.input_work
                 row[19] = tot
-                row[20] = tal[T_WDISS]
+                row[20] = t.dissipated
                 nsamp += 1
-            if cp[CP_EGUARD] != 0.0:
-                if scale > tal[T_EMAX]:
-                    tal[T_EMAX] = scale
-                drift = tot - tal[T_EREF]
-                if drift > cp[CP_ETOL] * tal[T_EMAX] + cp[CP_EABS]:
-                    info[0] = -1
-                    info[1] = -1
-                    info[2] = drift
-                    return ST_ENERGY, k + 1, nsamp
+            if settings.energy_guard:
+                if scale > t.energy_max:
+                    t.energy_max = scale
+                drift = tot - t.energy_ref
+                limit = settings.energy_tolerance * t.energy_max + settings.energy_abs_tolerance
+                if drift > limit:
+                    return ST_ENERGY, k + 1, nsamp, -1, -1, drift
         # ---- neighbour rebuild needed before the next drift?
-        need = red[9] > skin_half
+        need = red.max_disp > skin_half
         if present:
-            ddx = body[B_DCX] + body[B_VX] * dt * 2.0
-            ddy = body[B_DCY] + body[B_VY] * dt * 2.0
-            grow = body[B_RB] - body[B_RB_BUILD]
-            if body[B_RAMP_N] > 0.0:
-                grow += abs(body[B_RB1] - body[B_RB0]) / body[B_RAMP_N]
+            ddx = b.moved_x + b.vx * dt * 2.0
+            ddy = b.moved_y + b.vy * dt * 2.0
+            grow = b.bladder_radius - b.bladder_radius_at_build
+            if b.ramp_n > 0.0:
+                grow += abs(b.ramp_to - b.ramp_from) / b.ramp_n
             if math.hypot(ddx, ddy) + max(grow, 0.0) > skin_half:
                 need = True
         if need:
-            return ST_REBUILD, k + 1, nsamp
-    return ST_OK, n_steps, nsamp
+            return ST_REBUILD, k + 1, nsamp, -1, -1, 0.0
+    return ST_OK, n_steps, nsamp, -1, -1, 0.0
 
 
 # ------------------------------------------------------------------ neighbour lists
@@ -997,13 +1056,39 @@ def build_cells(pos, cell, width, periodic):
 
 @njit(cache=True)
 def build_pairs(pos, rad, skin, cell, width, periodic):
-    """All pairs i < j with distance < r_i + r_j + skin, sorted by (i, j)."""
+    """All pairs i < j with distance < r_i + r_j + skin, sorted by (i, j); row starts by i.
+
+    One pass over the candidates: each grain's partners go into its own row of a scratch
+    table as they are found (at most the population of its 3 x 3 cells), are sorted there
+    (a fixed, thread-independent order), then the rows are packed.
+    """
     n = pos.shape[0]
     start, members, cid, ncx, ncy = build_cells(pos, cell, width, periodic)
+    # row capacity: the largest 3 x 3 cell population (a bound on any grain's partners)
+    cap = 0
+    for cy in range(ncy):
+        for cx in range(ncx):
+            m = 0
+            for oy in range(-1, 2):
+                yy = cy + oy
+                if yy < 0 or yy >= ncy:
+                    continue
+                for ox in range(-1, 2):
+                    xx = cx + ox
+                    if periodic:
+                        xx = xx % ncx
+                    elif xx < 0 or xx >= ncx:
+                        continue
+                    c = yy * ncx + xx
+                    m += start[c + 1] - start[c]
+            if m > cap:
+                cap = m
+    rows = np.empty((n, max(cap, 1)), np.int64)
     cnt = np.zeros(n + 1, np.int64)
-    for i in prange(n):
+    for i in range(n):
         cx = cid[i] % ncx
         cy = cid[i] // ncx
+        row = rows[i]
         m = 0
         for oy in range(-1, 2):
             yy = cy + oy
@@ -1026,6 +1111,12 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
                     dy = pos[i, 1] - pos[j, 1]
                     cut = rad[i] + rad[j] + skin
                     if dx * dx + dy * dy < cut * cut:
+                        # insertion into the sorted row: ascending partner index
+                        b = m - 1
+                        while b >= 0 and row[b] > j:
+                            row[b + 1] = row[b]
+                            b -= 1
+                        row[b + 1] = j
                         m += 1
         cnt[i + 1] = m
     for i in range(n):
@@ -1033,49 +1124,18 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
     npairs = cnt[n]
     pi = np.empty(npairs, np.int64)
     pj = np.empty(npairs, np.int64)
-    for i in prange(n):
-        cx = cid[i] % ncx
-        cy = cid[i] // ncx
-        m = cnt[i]
-        for oy in range(-1, 2):
-            yy = cy + oy
-            if yy < 0 or yy >= ncy:
-                continue
-            for ox in range(-1, 2):
-                xx = cx + ox
-                if periodic:
-                    xx = xx % ncx
-                elif xx < 0 or xx >= ncx:
-                    continue
-                c = yy * ncx + xx
-                for e in range(start[c], start[c + 1]):
-                    j = members[e]
-                    if j <= i:
-                        continue
-                    dx = pos[i, 0] - pos[j, 0]
-                    if periodic:
-                        dx -= width * np.rint(dx / width)
-                    dy = pos[i, 1] - pos[j, 1]
-                    cut = rad[i] + rad[j] + skin
-                    if dx * dx + dy * dy < cut * cut:
-                        pi[m] = i
-                        pj[m] = j
-                        m += 1
-        # insertion sort of this grain's partners: a fixed, thread-independent order
-        for a in range(cnt[i] + 1, cnt[i + 1]):
-            v = pj[a]
-            b = a - 1
-            while b >= cnt[i] and pj[b] > v:
-                pj[b + 1] = pj[b]
-                b -= 1
-            pj[b + 1] = v
+    for i in range(n):
+        a = cnt[i]
+        for e in range(cnt[i + 1] - a):
+            pi[a + e] = i
+            pj[a + e] = rows[i, e]
     return pi, pj, cnt
 
 
 @njit(cache=True)
 def carry_history(old_start, old_pj, old_hist, new_pi, new_pj, new_hist):
     """Copy the tangential history of pairs present in both lists (keyed by (i, j))."""
-    for p in prange(new_pi.shape[0]):
+    for p in range(new_pi.shape[0]):
         i = new_pi[p]
         j = new_pj[p]
         h = 0.0
