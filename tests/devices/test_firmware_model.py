@@ -400,3 +400,46 @@ def test_release_board_magnet_info_and_errors():
     assert not board.magnet_on
     board.reboot('1234abcd')
     assert board.magnet_on and _ok(board.info(0))['t_us'] == 0
+
+
+# -- the wire codecs read what the models write -------------------------------------------------
+def test_codecs_decode_the_models_replies_and_a_1_0_board():
+    from sgi_common.firmware.wire import (
+        WireFormatError,
+        decode_intruder_info,
+        decode_magnet_reply,
+        decode_pump_reply,
+        decode_release_info,
+        decode_sample_batch,
+    )
+
+    board = Board()
+    fw = board.fw
+    _ok(fw.autonomous(0, {'enabled': True, 'max_on_ms': 500}))
+    board.samples(3, gz_dps=80.0)
+    info = decode_intruder_info(_ok(fw.info(board.now_us)))
+    assert info.contract_1_1 and info.pump_lease_ms_left == 0
+    assert info.autonomous.max_on_ms == 500 and info.autonomous.max_on_expired is False
+    assert info.autonomous.triggered.seq == 0 and info.pump_duty == 1.0
+    batch = decode_sample_batch(_ok(fw.samples(board.now_us)))
+    assert [row[0] for row in batch.rows] == [0, 1, 2] and batch.pump_lease_expired_t_us is None
+    _ok(fw.autonomous(board.now_us, {'enabled': False}))
+    pump = decode_pump_reply(_ok(fw.pump(board.now_us, {'duty': 0.5, 'lease_ms': 300})))
+    assert pump.lease_ms_left == 300 and pump.pump_duty == 0.5
+    release = ReleaseFirmware('0c77d2a1')
+    assert decode_release_info(_ok(release.info(7))).t_us == 7
+    assert decode_magnet_reply(_ok(release.magnet(9, {'on': False}))).magnet_on is False
+    # A 1.0 board's reply (no 1.1 fields) decodes, the 1.1 fields None.
+    old = _ok(fw.info(board.now_us))
+    del old['pump_lease_ms_left'], old['autonomous']['max_on_ms']
+    del old['autonomous']['max_on_expired']
+    old_info = decode_intruder_info(old)
+    assert not old_info.contract_1_1 and old_info.autonomous.max_on_ms is None
+    # A field of the wrong type names the field, the value and what was expected.
+    old['t_us'] = '5'
+    with pytest.raises(WireFormatError, match="field 't_us' is '5', expected an integer"):
+        decode_intruder_info(old)
+    del old['battery_v']
+    old['t_us'] = 5
+    with pytest.raises(WireFormatError, match="field 'battery_v' missing"):
+        decode_intruder_info(old)

@@ -21,15 +21,20 @@ from sgi_common.firmware.wire import (
     CALIBRATE_MIN_SAMPLES,
     DEVICE_INTRUDER,
     DEVICE_RELEASE,
-    AutonomousState,
     Exchange,
-    ImuConfig,
     IntruderInfo,
     MagnetReply,
     PumpReply,
     ReleaseInfo,
     SampleBatch,
-    Triggered,
+    WireFormatError,
+    decode_bias,
+    decode_intruder_info,
+    decode_magnet_reply,
+    decode_pump_reply,
+    decode_release_info,
+    decode_sample_batch,
+    field,
 )
 
 from sgi_bridge import errors
@@ -172,7 +177,7 @@ class _BoardClient:
         raise errors.STATUS_ERRORS.get(status, errors.UnexpectedStatusError)(path, status, text)
 
     def _check_device(self, reply: dict[str, Any], path: str) -> None:
-        device = _field(reply, 'device', str, path)
+        device = _decoded(lambda r: field(r, 'device', str), reply, path)
         if device != self.expected_device:
             raise errors.WrongDeviceError(
                 f'{path}: expected device {self.expected_device!r}, got {device!r} at '
@@ -195,33 +200,7 @@ class IntruderClient(_BoardClient):
         path = f'{API_PREFIX}/info'
         reply = self._request('GET', 'info')
         self._check_device(reply, path)
-        imu = _field(reply, 'imu', dict, path)
-        bias = _field(imu, 'gyro_bias_counts', list, path)
-        if len(bias) != 3 or not all(_is_int(b) for b in bias):
-            raise _malformed(path, 'imu.gyro_bias_counts', bias, 'three integers')
-        auto = _field(reply, 'autonomous', dict, path)
-        info = IntruderInfo(
-            device=reply['device'],
-            fw=_field(reply, 'fw', str, path),
-            boot_id=_field(reply, 'boot_id', str, path),
-            t_us=_field(reply, 't_us', int, path),
-            buffer_len=_field(reply, 'buffer_len', int, path),
-            imu=ImuConfig(
-                rate_hz=_field(imu, 'rate_hz', int, path),
-                gyro_fs_dps=_field(imu, 'gyro_fs_dps', int, path),
-                accel_fs_g=_field(imu, 'accel_fs_g', int, path),
-                gyro_lsb_per_dps=_field(imu, 'gyro_lsb_per_dps', float, path),
-                accel_lsb_per_g=_field(imu, 'accel_lsb_per_g', float, path),
-                gyro_bias_counts=(bias[0], bias[1], bias[2]),
-                model=str(imu.get('model', 'MPU-6050'))),
-            battery_v=_field(reply, 'battery_v', float, path),
-            pump_duty=_field(reply, 'pump_duty', float, path),
-            autonomous=AutonomousState(
-                enabled=_field(auto, 'enabled', bool, path),
-                omega_start_dps=_field(auto, 'omega_start_dps', float, path),
-                duty=_field(auto, 'duty', float, path),
-                latch=_field(auto, 'latch', bool, path),
-                triggered=_triggered(auto, path)))
+        info = _decoded(decode_intruder_info, reply, path)
         if info.imu.rate_hz > 0:
             self._rate_hz_hint = info.imu.rate_hz
         return info
@@ -233,23 +212,20 @@ class IntruderClient(_BoardClient):
         if after is not None:
             params['after'] = int(after)
         reply = self._request('GET', 'samples', params=params)
-        columns = _field(reply, 'columns', list, path)
-        return SampleBatch(
-            boot_id=_field(reply, 'boot_id', str, path),
-            last_seq=_field(reply, 'last_seq', int, path),
-            dropped=_field(reply, 'dropped', int, path),
-            battery_v=_field(reply, 'battery_v', float, path),
-            pump_duty=_field(reply, 'pump_duty', float, path),
-            triggered=_triggered(reply, path),
-            columns=tuple(str(c) for c in columns),
-            rows=_field(reply, 'samples', list, path))
+        return _decoded(decode_sample_batch, reply, path)
 
-    def set_pump(self, duty: float) -> PumpReply:
-        """``POST /api/v1/pump``: PWM duty 0..1 (409 while autonomous mode is enabled)."""
+    def set_pump(self, duty: float, lease_ms: int | None = None) -> PumpReply:
+        """``POST /api/v1/pump``: PWM duty 0..1 (409 while autonomous mode is enabled).
+
+        ``lease_ms`` (contract 1.1, 50..10000): the board turns the pump off itself when no
+        further pump request arrives within that long; None: no lease (as in 1.0).
+        """
         path = f'{API_PREFIX}/pump'
-        reply = self._request('POST', 'pump', body={'duty': float(duty)})
-        return PumpReply(pump_duty=_field(reply, 'pump_duty', float, path),
-                         t_us=_field(reply, 't_us', int, path))
+        body: dict[str, Any] = {'duty': float(duty)}
+        if lease_ms is not None:
+            body['lease_ms'] = int(lease_ms)
+        reply = self._request('POST', 'pump', body=body)
+        return _decoded(decode_pump_reply, reply, path)
 
     def calibrate(self, samples: int = 256, timeout_s: float | None = None
                   ) -> tuple[int, int, int]:
@@ -265,18 +241,21 @@ class IntruderClient(_BoardClient):
             timeout_s = self.timeout_s + 1.5 * count / self._rate_hz_hint
         reply = self._request('POST', 'calibrate', body={'samples': int(samples)},
                               timeout_s=timeout_s)
-        bias = _field(reply, 'gyro_bias_counts', list, path)
-        if len(bias) != 3 or not all(_is_int(b) for b in bias):
-            raise _malformed(path, 'gyro_bias_counts', bias, 'three integers')
-        return (bias[0], bias[1], bias[2])
+        return _decoded(lambda r: decode_bias(r, 'gyro_bias_counts'), reply, path)
 
     def set_autonomous(self, enabled: bool, omega_start_dps: float = 70.0, duty: float = 1.0,
-                       latch: bool = True) -> None:
-        """``POST /api/v1/autonomous``: arm (threshold deg/s, duty 0..1, latch) or disarm."""
+                       latch: bool = True, max_on_ms: int | None = None) -> None:
+        """``POST /api/v1/autonomous``: arm (threshold deg/s, duty 0..1, latch) or disarm.
+
+        ``max_on_ms`` (contract 1.1, 10..10000): the board turns the pump it started off
+        again after that long; None: no limit (as in 1.0).
+        """
         body: dict[str, Any] = {'enabled': bool(enabled)}
         if enabled:
             body.update(omega_start_dps=float(omega_start_dps), duty=float(duty),
                         latch=bool(latch))
+            if max_on_ms is not None:
+                body['max_on_ms'] = int(max_on_ms)
         self._request('POST', 'autonomous', body=body)
 
 
@@ -290,58 +269,23 @@ class ReleaseClient(_BoardClient):
         path = f'{API_PREFIX}/info'
         reply = self._request('GET', 'info')
         self._check_device(reply, path)
-        return ReleaseInfo(device=reply['device'], fw=_field(reply, 'fw', str, path),
-                           boot_id=_field(reply, 'boot_id', str, path),
-                           t_us=_field(reply, 't_us', int, path),
-                           magnet_on=_field(reply, 'magnet_on', bool, path))
+        return _decoded(decode_release_info, reply, path)
 
     def set_magnet(self, on: bool) -> MagnetReply:
         """``POST /api/v1/magnet``: ``False`` releases the intruder, ``True`` holds the next."""
         path = f'{API_PREFIX}/magnet'
         reply = self._request('POST', 'magnet', body={'on': bool(on)})
-        return MagnetReply(magnet_on=_field(reply, 'magnet_on', bool, path),
-                           t_us=_field(reply, 't_us', int, path))
+        return _decoded(decode_magnet_reply, reply, path)
 
 
-# -- field checks ------------------------------------------------------------------------------
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _malformed(path: str, key: str, value: object, expected: str) -> errors.MalformedReplyError:
-    shown = errors.excerpt(repr(value), 60)
-    return errors.MalformedReplyError(f'{path}: field {key!r} is {shown}, expected {expected}',
-                                      path=path, status=200)
-
-
-def _field(obj: dict[str, Any], key: str, kind: type, path: str) -> Any:
-    """``obj[key]`` checked to be of ``kind`` (int excludes bool; float accepts int, finite)."""
-    if key not in obj:
-        raise errors.MalformedReplyError(f'{path}: field {key!r} missing', path=path,
-                                         status=200)
-    value = obj[key]
-    if kind is int:
-        if not _is_int(value):
-            raise _malformed(path, key, value, 'an integer')
-    elif kind is float:
-        if not (_is_int(value) or isinstance(value, float)) or not math.isfinite(value):
-            raise _malformed(path, key, value, 'a finite number')
-        value = float(value)
-    elif not isinstance(value, kind):
-        raise _malformed(path, key, value, f'a JSON {kind.__name__}')
-    return value
-
-
-def _triggered(obj: dict[str, Any], path: str) -> Triggered | None:
-    if 'triggered' not in obj:
-        raise errors.MalformedReplyError(f"{path}: field 'triggered' missing", path=path,
-                                         status=200)
-    value = obj['triggered']
-    if value is None:
-        return None
-    if not isinstance(value, dict):
-        raise _malformed(path, 'triggered', value, 'null or {seq, t_us}')
-    return Triggered(seq=_field(value, 'seq', int, path), t_us=_field(value, 't_us', int, path))
+# -- reply checks ------------------------------------------------------------------------------
+def _decoded(decode: Callable[[dict[str, Any]], Any], reply: dict[str, Any], path: str) -> Any:
+    """``decode(reply)`` (a codec of :mod:`sgi_common.firmware.wire`); a reply that is not
+    what the contract says becomes :class:`MalformedReplyError` naming the path."""
+    try:
+        return decode(reply)
+    except WireFormatError as exc:
+        raise errors.MalformedReplyError(f'{path}: {exc}', path=path, status=200) from None
 
 
 def _reason(exc: BaseException) -> str:

@@ -8,6 +8,10 @@ which wraps every 2**32 us.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
+from typing import Any
+
+from sgi_common.firmware.errors import FirmwareError
 
 DEVICE_INTRUDER = 'sgi-intruder'
 DEVICE_RELEASE = 'sgi-release'
@@ -101,6 +105,10 @@ class AutonomousState:
     duty: float
     latch: bool
     triggered: Triggered | None
+    #: Contract 1.1 (None from a 1.0 board): the on-board inflation limit, ms (None: none),
+    #: and whether it ran out.
+    max_on_ms: int | None = None
+    max_on_expired: bool | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,6 +124,15 @@ class IntruderInfo:
     battery_v: float
     pump_duty: float
     autonomous: AutonomousState
+    #: Contract 1.1 (None from a 1.0 board): ms left on the pump lease (0: none runs).
+    pump_lease_ms_left: int | None = None
+    #: ``t_us`` at which a pump lease ran out (None: none since the last pump request).
+    pump_lease_expired_t_us: int | None = None
+
+    @property
+    def contract_1_1(self) -> bool:
+        """The board speaks contract 1.1 (pump lease, inflation limit)."""
+        return self.pump_lease_ms_left is not None
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,6 +152,8 @@ class SampleBatch:
     triggered: Triggered | None
     columns: tuple[str, ...]
     rows: list
+    #: Contract 1.1: ``t_us`` at which a pump lease ran out (None: none).
+    pump_lease_expired_t_us: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +162,8 @@ class PumpReply:
 
     pump_duty: float
     t_us: int
+    #: Contract 1.1 (None from a 1.0 board): ms left on the lease this request set.
+    lease_ms_left: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,3 +183,138 @@ class MagnetReply:
 
     magnet_on: bool
     t_us: int
+
+
+# -- codecs: reply objects (decoded JSON) -> the dataclasses above ------------------------------
+class WireFormatError(FirmwareError, ValueError):
+    """A reply is not what the contract says: a field missing or of the wrong type.
+
+    ``key`` names the field (dotted inside nested objects), ``value`` is what came, and
+    ``expected`` what the contract says; the message names all three.
+    """
+
+    def __init__(self, key: str, value: object, expected: str, missing: bool = False) -> None:
+        if missing:
+            text = f'field {key!r} missing'
+        else:
+            shown = ' '.join(repr(value).split())
+            shown = shown if len(shown) <= 60 else shown[:60] + '...'
+            text = f'field {key!r} is {shown}, expected {expected}'
+        super().__init__(text)
+        self.key = key
+        self.value = value
+        self.expected = expected
+
+
+def decode_intruder_info(reply: dict[str, Any]) -> IntruderInfo:
+    """``GET /api/v1/info`` of the intruder board (1.0 or 1.1) -> :class:`IntruderInfo`."""
+    imu = field(reply, 'imu', dict)
+    bias = decode_bias(imu, 'gyro_bias_counts', 'imu.gyro_bias_counts')
+    auto = field(reply, 'autonomous', dict)
+    return IntruderInfo(
+        device=field(reply, 'device', str),
+        fw=field(reply, 'fw', str),
+        boot_id=field(reply, 'boot_id', str),
+        t_us=field(reply, 't_us', int),
+        buffer_len=field(reply, 'buffer_len', int),
+        imu=ImuConfig(
+            rate_hz=field(imu, 'rate_hz', int),
+            gyro_fs_dps=field(imu, 'gyro_fs_dps', int),
+            accel_fs_g=field(imu, 'accel_fs_g', int),
+            gyro_lsb_per_dps=field(imu, 'gyro_lsb_per_dps', float),
+            accel_lsb_per_g=field(imu, 'accel_lsb_per_g', float),
+            gyro_bias_counts=bias,
+            model=str(imu.get('model', 'MPU-6050'))),
+        battery_v=field(reply, 'battery_v', float),
+        pump_duty=field(reply, 'pump_duty', float),
+        autonomous=AutonomousState(
+            enabled=field(auto, 'enabled', bool),
+            omega_start_dps=field(auto, 'omega_start_dps', float),
+            duty=field(auto, 'duty', float),
+            latch=field(auto, 'latch', bool),
+            triggered=decode_triggered(auto),
+            max_on_ms=optional_field(auto, 'max_on_ms', int),
+            max_on_expired=optional_field(auto, 'max_on_expired', bool)),
+        pump_lease_ms_left=optional_field(reply, 'pump_lease_ms_left', int),
+        pump_lease_expired_t_us=optional_field(reply, 'pump_lease_expired_t_us', int))
+
+
+def decode_sample_batch(reply: dict[str, Any]) -> SampleBatch:
+    """``GET /api/v1/samples`` -> :class:`SampleBatch` (rows unvalidated)."""
+    columns = field(reply, 'columns', list)
+    return SampleBatch(
+        boot_id=field(reply, 'boot_id', str),
+        last_seq=field(reply, 'last_seq', int),
+        dropped=field(reply, 'dropped', int),
+        battery_v=field(reply, 'battery_v', float),
+        pump_duty=field(reply, 'pump_duty', float),
+        triggered=decode_triggered(reply),
+        columns=tuple(str(c) for c in columns),
+        rows=field(reply, 'samples', list),
+        pump_lease_expired_t_us=optional_field(reply, 'pump_lease_expired_t_us', int))
+
+
+def decode_pump_reply(reply: dict[str, Any]) -> PumpReply:
+    """``POST /api/v1/pump`` -> :class:`PumpReply`."""
+    return PumpReply(pump_duty=field(reply, 'pump_duty', float), t_us=field(reply, 't_us', int),
+                     lease_ms_left=optional_field(reply, 'lease_ms_left', int))
+
+
+def decode_release_info(reply: dict[str, Any]) -> ReleaseInfo:
+    """``GET /api/v1/info`` of the release board -> :class:`ReleaseInfo`."""
+    return ReleaseInfo(device=field(reply, 'device', str), fw=field(reply, 'fw', str),
+                       boot_id=field(reply, 'boot_id', str), t_us=field(reply, 't_us', int),
+                       magnet_on=field(reply, 'magnet_on', bool))
+
+
+def decode_magnet_reply(reply: dict[str, Any]) -> MagnetReply:
+    """``POST /api/v1/magnet`` -> :class:`MagnetReply`."""
+    return MagnetReply(magnet_on=field(reply, 'magnet_on', bool), t_us=field(reply, 't_us', int))
+
+
+def decode_bias(obj: dict[str, Any], key: str, name: str | None = None) -> tuple[int, int, int]:
+    """Three integer counts (a gyro bias) at ``obj[key]``; ``name`` is the field's full name."""
+    bias = field(obj, key, list)
+    if len(bias) != 3 or not all(_is_int(b) for b in bias):
+        raise WireFormatError(name or key, bias, 'three integers')
+    return (bias[0], bias[1], bias[2])
+
+
+def decode_triggered(obj: dict[str, Any]) -> Triggered | None:
+    """The ``triggered`` field: null or ``{"seq", "t_us"}``."""
+    if 'triggered' not in obj:
+        raise WireFormatError('triggered', None, 'null or {seq, t_us}', missing=True)
+    value = obj['triggered']
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise WireFormatError('triggered', value, 'null or {seq, t_us}')
+    return Triggered(seq=field(value, 'seq', int), t_us=field(value, 't_us', int))
+
+
+def field(obj: dict[str, Any], key: str, kind: type) -> Any:
+    """``obj[key]`` checked to be of ``kind`` (int excludes bool; float accepts int, finite)."""
+    if key not in obj:
+        raise WireFormatError(key, None, kind.__name__, missing=True)
+    value = obj[key]
+    if kind is int:
+        if not _is_int(value):
+            raise WireFormatError(key, value, 'an integer')
+    elif kind is float:
+        if not (_is_int(value) or isinstance(value, float)) or not math.isfinite(value):
+            raise WireFormatError(key, value, 'a finite number')
+        value = float(value)
+    elif not isinstance(value, kind):
+        raise WireFormatError(key, value, f'a JSON {kind.__name__}')
+    return value
+
+
+def optional_field(obj: dict[str, Any], key: str, kind: type) -> Any:
+    """Like :func:`field` for a field a 1.0 board leaves out; absent or null -> None."""
+    if obj.get(key) is None:
+        return None
+    return field(obj, key, kind)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
