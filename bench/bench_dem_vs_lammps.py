@@ -30,9 +30,10 @@ os.environ.setdefault('NUMBA_NUM_THREADS', '2')
 
 
 def run_ours(scene, bed, duration, sample_dt, ballast=2, threads=None):
-    from sgi_dem.trial import SimTrial, TrialCondition
+    from sgi_common.condition import TrialCondition
+    from sgi_dem.trial import SimTrial
 
-    trial = SimTrial(scene, TrialCondition(ballast=ballast, mode='off'), bed.seed, bed=bed,
+    trial = SimTrial(scene, TrialCondition(ballast_units=ballast, mode='off'), bed.seed, bed=bed,
                      threads=threads)
     start_state = trial.state()
     trial.release()

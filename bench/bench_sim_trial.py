@@ -36,11 +36,12 @@ def main() -> int:
     damping_seeds = args.seeds if args.damping_seeds is None else args.damping_seeds
 
     from _report import update_section
+    from sgi_common.condition import TrialCondition
     from sgi_dem.bed import get_bed, prepare_bed
     from sgi_dem.engine import ContactParams, GrainSet
     from sgi_dem.engine.params import default_dt
     from sgi_dem.scene import SceneConfig
-    from sgi_dem.trial import TrialCondition, run_trial
+    from sgi_dem.trial import run_trial
 
     scene = SceneConfig().validate()
     seeds = args.seeds
@@ -58,7 +59,7 @@ def main() -> int:
         fresh = prepare_bed(scene, 10_000 + seeds[0])
         fresh_wall = time.perf_counter() - t_fresh
 
-    cond = TrialCondition(ballast=2, mode='threshold', omega_start_dps=70.0)
+    cond = TrialCondition(ballast_units=2, mode='threshold', omega_start_dps=70.0)
     # Warm-up (JIT from the numba cache) so the timed trial measures physics only.
     run_trial(scene, cond, seeds[0], duration_s=0.005, bed=beds[seeds[0]], threads=1)
     timings = []  # (threads, wall s, cpu s, load before, load after, result)
@@ -92,7 +93,7 @@ def main() -> int:
     est_wall_5gpa = timed.wall_s * dt_coeff / dt_5gpa
 
     # Damping: the coefficient (default) vs Tsuji e = 0.1, same beds, passive ballast 2.
-    passive = TrialCondition(ballast=2, mode='off')
+    passive = TrialCondition(ballast_units=2, mode='off')
     tsuji_scene = scene.with_changes(contact__damping='tsuji', contact__restitution=0.1)
     damp_rows = []
     for seed in damping_seeds:

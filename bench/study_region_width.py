@@ -26,15 +26,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
 
-CONDITIONS = (('passive', {'ballast': 2, 'mode': 'off'}),
-              ('70 deg/s', {'ballast': 2, 'mode': 'threshold', 'omega_start_dps': 70.0}))
+CONDITIONS = (('passive', {'ballast_units': 2, 'mode': 'off'}),
+              ('70 deg/s', {'ballast_units': 2, 'mode': 'threshold', 'omega_start_dps': 70.0}))
 
 
 def _one_bed(width: float, seed: int, duration: float) -> dict:
     """Pour (or load) the bed of this width and seed; run every condition on it."""
+    from sgi_common.condition import TrialCondition
     from sgi_dem.bed import get_bed
     from sgi_dem.scene import SceneConfig
-    from sgi_dem.trial import TrialCondition, run_trial
+    from sgi_dem.trial import run_trial
 
     scene = SceneConfig().with_changes(region_width_m=width)
     t_bed = time.perf_counter()

@@ -8,9 +8,10 @@ import math
 
 import numpy as np
 import pytest
+from sgi_common.condition import TrialCondition
 from sgi_dem.bed import _lattice_batch, bed_cache_path, get_bed, pour_rng, prepare_bed
 from sgi_dem.scene import SceneConfig
-from sgi_dem.trial import SimTrial, TrialCondition, run_trial
+from sgi_dem.trial import SimTrial, run_trial
 
 
 def small_scene(**changes) -> SceneConfig:
@@ -84,7 +85,7 @@ def test_short_trial_trigger_fires_with_the_controller_rule(bed_seed1, cache_roo
     """The pump goes on at the first sample with |omega| >= omega_start (the controller's rule)."""
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
     scene = small_scene()
-    cond = TrialCondition(ballast=3, mode='threshold', omega_start_dps=3.0)
+    cond = TrialCondition(ballast_units=3, mode='threshold', omega_start_dps=3.0)
     res = run_trial(scene, cond, 1, duration_s=0.08, sample_rate_hz=500.0)
     s = res.series
     assert all(np.all(np.isfinite(v)) for v in s.values())
@@ -108,7 +109,7 @@ def test_short_trial_trigger_fires_with_the_controller_rule(bed_seed1, cache_roo
 def test_passive_trial_never_pumps_and_steps_sum_exactly(bed_seed1, cache_root, monkeypatch):
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
     scene = small_scene()
-    trial = SimTrial(scene, TrialCondition(ballast=1, mode='off'), 1)
+    trial = SimTrial(scene, TrialCondition(ballast_units=1, mode='off'), 1)
     held = trial.step(0.01)  # before release: the magnet holds it
     assert not held.released and held.vx == 0.0 and held.vy == 0.0
     t_rel = trial.release()
@@ -123,7 +124,7 @@ def test_side_wall_scene_runs(cache_root, monkeypatch):
     """The intruder released 5 mm from the right wall (walls, not periodic): runs, finite."""
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
     scene = small_scene()
-    cond = TrialCondition(ballast=0, mode='on', side_wall='right', side_wall_gap_m=0.005)
+    cond = TrialCondition(ballast_units=0, mode='on', side_wall='right', side_wall_gap_m=0.005)
     res = run_trial(scene, cond, 3, duration_s=0.05)
     assert not res.bed_from_cache
     s = res.series

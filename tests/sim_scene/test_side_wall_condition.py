@@ -1,4 +1,4 @@
-"""TrialCondition.scene_for: a side wall means a walled region and the bladder away from it.
+"""scene_for(scene, condition): a side wall means a walled region and the bladder away from it.
 
 The rule every way into a side-wall trial shares (engine-level ``sim_trial --side-wall``,
 sim_node's ``dem.side_wall``, sim_campaign's side_wall conditions): ``periodic_x`` off, and
@@ -9,9 +9,10 @@ the bladder's side. No ROS, no physics.
 import math
 
 import pytest
-from sgi_dem.errors import SceneConfigError
+from sgi_common.condition import ConditionError, TrialCondition
+from sgi_common.side_wall import bladder_faces, mirrored_angle_deg
 from sgi_dem.scene import default_scene
-from sgi_dem.trial import TrialCondition, bladder_faces, mirrored_angle_deg
+from sgi_dem.trial import scene_for
 
 
 def _scene_with_bladder_at(angle_deg: float):
@@ -25,7 +26,7 @@ def _bladder_x(scene) -> float:
 
 def test_open_bed_scene_is_unchanged():
     scene = default_scene()
-    assert TrialCondition(ballast=0).scene_for(scene) is scene
+    assert scene_for(scene, TrialCondition(ballast_units=0)) is scene
 
 
 @pytest.mark.parametrize('wall, start_deg, expected_deg', [
@@ -40,7 +41,7 @@ def test_open_bed_scene_is_unchanged():
 ])
 def test_bladder_is_mirrored_only_when_it_faces_the_wall(wall, start_deg, expected_deg):
     scene = _scene_with_bladder_at(start_deg)
-    walled = TrialCondition(ballast=0, side_wall=wall).scene_for(scene)
+    walled = scene_for(scene, TrialCondition(ballast_units=0, side_wall=wall))
     assert not walled.periodic_x
     assert walled.bladder.angle_deg == pytest.approx(expected_deg, abs=1e-9)
     # Afterwards the bladder is never on the wall's side (x < 0 for left, x > 0 for right).
@@ -59,12 +60,12 @@ def test_mirror_is_an_involution_and_sides_are_exclusive():
 
 def test_scene_for_on_an_already_walled_scene_still_mirrors():
     scene = _scene_with_bladder_at(225.0).with_changes(periodic_x=False)
-    walled = TrialCondition(ballast=0, side_wall='left').scene_for(scene)
+    walled = scene_for(scene, TrialCondition(ballast_units=0, side_wall='left'))
     assert walled.bladder.angle_deg == pytest.approx(315.0)
 
 
 def test_bad_side_wall_is_refused_with_the_value():
-    with pytest.raises(SceneConfigError, match="'middle'"):
+    with pytest.raises(ConditionError, match="'middle'"):
         TrialCondition(side_wall='middle').validate()
-    with pytest.raises(SceneConfigError, match='0.1'):
+    with pytest.raises(ConditionError, match='0.1'):
         TrialCondition(side_wall='left', side_wall_gap_m=0.1).validate()

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 import math
 
 import numpy as np
+from sgi_common.condition import SideWall
 from sgi_common.control.config import ControllerConfig
 from sgi_common.control.rule import first_trigger_index
 
@@ -64,7 +65,7 @@ class TrialMetrics:
     mode: str | None
     omega_start_dps: float | None
     placement: str | None
-    side_wall: bool | None
+    side_wall: bool | None       # released next to a wall (left or right); None: unknown
     condition: str
     duration_s: float
     imu_samples: int
@@ -107,15 +108,19 @@ class TrialResult:
 
 
 def condition_label(condition: dict) -> str:
-    """``b2 off``, ``b2 threshold 70``, ``b2 on`` (+ `` wall``/`` onboard``): one condition."""
+    """``b2 off``, ``b2 threshold 70``, ``b2 on`` (+ `` onboard``, `` wall`` for a left wall,
+    `` wall right``): one condition."""
     mode = condition.get('mode')
     parts = [f'b{condition.get("ballast_units")}', str(mode)]
     if mode == 'threshold':
         parts.append(f'{float(condition.get("omega_start_dps", math.nan)):g}')
     if condition.get('placement') == 'onboard':
         parts.append('onboard')
-    if condition.get('side_wall') in (True, 'true'):
+    side = _side_wall(condition.get('side_wall'))
+    if side is SideWall.LEFT:
         parts.append('wall')
+    elif side is SideWall.RIGHT:
+        parts.append('wall right')
     return ' '.join(parts)
 
 
@@ -345,7 +350,7 @@ def analyze_trial(trial: TrialBag) -> TrialResult:
         trial_id=trial.trial_id, bag=str(trial.path),
         ballast_units=_optional_int(cond.get('ballast_units')), mode=cond.get('mode'),
         omega_start_dps=omega_start, placement=cond.get('placement'),
-        side_wall=_optional_bool(cond.get('side_wall')), condition=condition_label(cond),
+        side_wall=_side_wall_present(cond.get('side_wall')), condition=condition_label(cond),
         duration_s=duration, imu_samples=int(after.sum()),
         imu_rate_hz=1.0 / period_s if period_s > 0 else math.nan,
         rotation_imu_deg=rotation_imu, rotation_pose_deg=rotation_pose,
@@ -373,9 +378,17 @@ def _optional_int(value) -> int | None:
         return None
 
 
-def _optional_bool(value) -> bool | None:
-    if isinstance(value, bool):
-        return value
-    if value in ('true', 'false'):
-        return value == 'true'
-    return None
+def _side_wall(value) -> SideWall | None:
+    """The recorded side wall: none/left/right, or a bool (bags from before walls had a side:
+    true = left); None when absent or unreadable."""
+    if value is None:
+        return None
+    try:
+        return SideWall.parse(value)
+    except ValueError:
+        return None
+
+
+def _side_wall_present(value) -> bool | None:
+    side = _side_wall(value)
+    return None if side is None else side.present

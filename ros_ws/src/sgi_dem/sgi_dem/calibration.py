@@ -34,11 +34,13 @@ TARGET_ROTATION_DEG = 40.0
 def evaluate(scene: SceneConfig, c_plate: float, seeds: list[int], duration_s: float,
              log: Any = None) -> dict[str, Any]:
     """Mean/std of the passive ballast-2 final rotation at this plate friction."""
+    from sgi_common.condition import Mode, TrialCondition
+
     from sgi_dem.bed import get_bed
-    from sgi_dem.trial import TrialCondition, run_trial
+    from sgi_dem.trial import run_trial
 
     sc = scene.with_changes(plate_friction=float(c_plate))
-    cond = TrialCondition(ballast=2, mode='off')
+    cond = TrialCondition(ballast_units=2, mode=Mode.OFF)
     rots, drifts, depths = [], [], []
     for seed in seeds:
         bed = get_bed(scene, seed, log=log)

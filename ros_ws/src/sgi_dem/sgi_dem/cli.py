@@ -16,6 +16,8 @@ import json
 import sys
 from typing import Any
 
+from sgi_common.condition import ConditionError, Mode, SideWall, TrialCondition
+
 from sgi_dem.errors import SgiSimError
 
 
@@ -88,9 +90,10 @@ def prepare_bed_main(argv: list[str] | None = None) -> int:
 
 def _condition_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--ballast', type=int, default=2)
-    parser.add_argument('--mode', choices=('off', 'threshold', 'on'), default='off')
+    parser.add_argument('--mode', choices=[m.value for m in Mode], default=Mode.OFF.value)
     parser.add_argument('--omega-start-dps', type=float, default=70.0)
-    parser.add_argument('--side-wall', choices=('left', 'right'), default=None)
+    parser.add_argument('--side-wall', choices=[w.value for w in SideWall],
+                        default=SideWall.NONE.value)
     parser.add_argument('--duration', type=float, default=0.6, help='s of physics')
 
 
@@ -105,20 +108,19 @@ def trial_main(argv: list[str] | None = None) -> int:
                         help='numba threads (default 1; 2 is faster only on idle cores)')
     args = parser.parse_args(argv)
     from sgi_dem.engine import EngineError
-    from sgi_dem.trial import TrialCondition, run_trial, save_result
+    from sgi_dem.trial import run_trial, save_result
 
     try:
         scene = scene_from_args(args)
-        cond = TrialCondition(ballast=args.ballast, mode=args.mode,
-                              omega_start_dps=args.omega_start_dps,
-                              side_wall=args.side_wall).validate()
+        cond = TrialCondition(ballast_units=args.ballast, mode=args.mode,
+                              omega_start_dps=args.omega_start_dps, side_wall=args.side_wall)
         result = run_trial(scene, cond, args.seed, duration_s=args.duration,
                            log=lambda m: print(m, file=sys.stderr, flush=True),
                            threads=args.threads)
         if args.out:
             save_result(result, args.out)
         print(json.dumps(result.summary()), flush=True)
-    except (SgiSimError, EngineError) as exc:
+    except (SgiSimError, EngineError, ConditionError) as exc:
         print(f'trial: {exc}', file=sys.stderr)
         return 2
     return 0
@@ -137,7 +139,7 @@ def campaign_main(argv: list[str] | None = None) -> int:
     from pathlib import Path
 
     from sgi_dem.engine import EngineError
-    from sgi_dem.trial import TrialCondition, run_trial
+    from sgi_dem.trial import run_trial
 
     scene = scene_from_args(args)
     out = Path(args.out)
@@ -147,13 +149,13 @@ def campaign_main(argv: list[str] | None = None) -> int:
     for seed in args.seeds:
         for ballast in args.ballast:
             for mode in args.modes:
-                cond = TrialCondition(ballast=ballast, mode=mode).validate()
-                if (cond.label, seed) in done:
+                cond = TrialCondition(ballast_units=ballast, mode=mode)
+                if (cond.label(), seed) in done:
                     continue
                 try:
                     res = run_trial(scene, cond, seed, duration_s=args.duration)
                 except (SgiSimError, EngineError) as exc:  # one failed trial: log, go on
-                    print(f'campaign: {cond.label} seed {seed}: {exc}', file=sys.stderr)
+                    print(f'campaign: {cond.label()} seed {seed}: {exc}', file=sys.stderr)
                     continue
                 row = res.summary()
                 rows.append(row)
@@ -177,7 +179,10 @@ def results_table(rows: list[dict[str, Any]], calibration: tuple[int, str] = (2,
 
     groups: dict[tuple[int, str], list[dict[str, Any]]] = {}
     for r in rows:
-        key = (r['condition']['ballast'], r['condition']['mode'])
+        # 'ballast': rows written before the condition was shared with the lab.
+        cond = r['condition']
+        key = (cond['ballast_units'] if 'ballast_units' in cond else cond['ballast'],
+               cond['mode'])
         groups.setdefault(key, []).append(r)
     lines = ['| ballast | bladder | seeds | rotation (deg, CCW +) | paper | drift (cm) | paper | '
              'z_max (cm) | t0 (s) |', '|---|---|---|---|---|---|---|---|---|']

@@ -16,91 +16,39 @@ z_max = the largest depth of the centre below its release height (m). Time t = 0
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 import math
 import time
 from typing import Any
 
 import numpy as np
-from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES, gap_is_valid
+from sgi_common.condition import SideWall, TrialCondition
+from sgi_common.side_wall import bladder_angle_deg, bladder_faces
 
 from sgi_dem.bed import PreparedBed, get_bed, make_engine
 from sgi_dem.bladder import BladderModel
-from sgi_dem.errors import SceneConfigError, TrialError
+from sgi_dem.errors import TrialError
 from sgi_dem.intruder import intruder_mass, resting_height
 from sgi_dem.scene import SceneConfig
 
-MODES = ('off', 'threshold', 'on')
-SIDE_WALLS = (None, *WALL_SIDES)
 
+def scene_for(scene: SceneConfig, condition: TrialCondition) -> SceneConfig:
+    """The scene ``condition`` runs in.
 
-def mirrored_angle_deg(angle_deg: float) -> float:
-    """A body-frame angle (deg, CCW from +x) mirrored about the vertical, in [0, 360)."""
-    return (180.0 - float(angle_deg)) % 360.0
-
-
-def bladder_faces(angle_deg: float, side_wall: str) -> bool:
-    """True when a bladder at ``angle_deg`` (body frame, deg) sits on ``side_wall``'s side."""
-    # 1e-9: an angle on the vertical axis (90/270 deg) belongs to neither side.
-    cos = math.cos(math.radians(angle_deg))
-    return cos < -1e-9 if side_wall == 'left' else cos > 1e-9
-
-
-@dataclass(frozen=True)
-class TrialCondition:
-    """One experimental condition: ballast units, controller mode/threshold, side wall."""
-
-    ballast: int = 2
-    mode: str = 'off'  # off (passive) | threshold (|omega| >= omega_start) | on (from release)
-    omega_start_dps: float = 70.0
-    duty: float = 1.0
-    side_wall: str | None = None  # None: periodic region; 'left'/'right': a wall that side
-    side_wall_gap_m: float = 0.01  # rim-to-wall gap at release (m)
-
-    def validate(self) -> TrialCondition:
-        if not isinstance(self.ballast, (int, np.integer)) or not 0 <= self.ballast <= 10:
-            raise SceneConfigError(f'ballast = {self.ballast!r} not an integer in [0, 10]')
-        if self.mode not in MODES:
-            raise SceneConfigError(f'mode = {self.mode!r} not one of {MODES}')
-        if not math.isfinite(self.omega_start_dps) or not 0.0 < self.omega_start_dps < 2000.0:
-            raise SceneConfigError(f'omega_start_dps = {self.omega_start_dps!r} not in (0, 2000)')
-        if not math.isfinite(self.duty) or not 0.0 < self.duty <= 1.0:
-            raise SceneConfigError(f'duty = {self.duty!r} not in (0, 1]')
-        if self.side_wall not in SIDE_WALLS:
-            raise SceneConfigError(f'side_wall = {self.side_wall!r} not one of {SIDE_WALLS}')
-        if not gap_is_valid(self.side_wall_gap_m):
-            raise SceneConfigError(f'side_wall_gap_m = {self.side_wall_gap_m!r} not in '
-                                   f'[0, {GAP_MAX_M:g})')
-        return self
-
-    def scene_for(self, scene: SceneConfig) -> SceneConfig:
-        """The scene this condition runs in.
-
-        Side-wall conditions need real walls (``periodic_x`` off: the region runs
-        0..region_width_m) and the bladder on the side AWAY from the wall, as in the paper
-        (the bladder opposite a nearby boundary compensates the rolling away from the wall):
-        when the wall is on the bladder's side (``bladder.angle_deg`` in the body frame, CCW
-        from +x: cos < 0 is the left half, cos > 0 the right half), the angle is mirrored
-        about the vertical, angle -> (180 - angle) mod 360 deg (225 lower left -> 315 lower
-        right for a left wall). A bladder on the vertical axis (90, 270 deg) faces neither
-        wall and is kept. Without a wall the scene is returned unchanged.
-        """
-        if self.side_wall is None:
-            return scene
-        changes: dict[str, Any] = {}
-        if scene.periodic_x:
-            changes['periodic_x'] = False
-        angle = scene.bladder.angle_deg
-        if bladder_faces(angle, self.side_wall):
-            changes['bladder__angle_deg'] = mirrored_angle_deg(angle)
-        return scene.with_changes(**changes) if changes else scene
-
-    @property
-    def label(self) -> str:
-        ctl = 'passive' if self.mode == 'off' else (
-            'on' if self.mode == 'on' else f'thr{self.omega_start_dps:g}')
-        wall = '' if self.side_wall is None else f'_wall{self.side_wall}'
-        return f'b{self.ballast}_{ctl}{wall}'
+    Side-wall conditions need real walls (``periodic_x`` off: the region runs
+    0..region_width_m) and the bladder on the side AWAY from the wall, as in the paper (the
+    rule: :func:`sgi_common.side_wall.bladder_angle_deg`). Without a wall the scene is
+    returned unchanged.
+    """
+    if not condition.side_wall.present:
+        return scene
+    changes: dict[str, Any] = {}
+    if scene.periodic_x:
+        changes['periodic_x'] = False
+    angle = scene.bladder.angle_deg
+    if bladder_faces(angle, condition.side_wall):
+        changes['bladder__angle_deg'] = bladder_angle_deg(angle, condition.side_wall)
+    return scene.with_changes(**changes) if changes else scene
 
 
 @dataclass
@@ -131,8 +79,7 @@ class SimTrial:
                  bed: PreparedBed | None = None, bladder_update_steps: int = 10,
                  settle_s: float = 0.01, use_cache: bool = True, log: Any = None,
                  threads: int | None = None) -> None:
-        condition.validate()
-        self.scene = condition.scene_for(scene.validate())
+        self.scene = scene_for(scene.validate(), condition)
         self.condition = condition
         self.seed = int(seed)
         self.bed = bed if bed is not None else get_bed(self.scene, seed, use_cache=use_cache,
@@ -140,13 +87,13 @@ class SimTrial:
         if bladder_update_steps < 1:
             raise TrialError(f'bladder_update_steps = {bladder_update_steps!r} < 1')
         self.bladder_update_steps = int(bladder_update_steps)
-        self.mass = intruder_mass(self.scene.intruder, condition.ballast)
+        self.mass = intruder_mass(self.scene.intruder, condition.ballast_units)
         self._bladder = BladderModel(self.scene.bladder)
         icfg = self.scene.intruder
         width = self.scene.region_width_m
-        if condition.side_wall == 'left':
+        if condition.side_wall is SideWall.LEFT:
             x_c = icfg.radius_m + condition.side_wall_gap_m
-        elif condition.side_wall == 'right':
+        elif condition.side_wall is SideWall.RIGHT:
             x_c = width - icfg.radius_m - condition.side_wall_gap_m
         else:
             x_c = 0.5 * width
@@ -280,7 +227,7 @@ class TrialResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
-        return {'condition': asdict(self.condition), 'label': self.condition.label,
+        return {'condition': self.condition.to_dict(), 'label': self.condition.label(),
                 'seed': self.seed, 't0_s': self.t0_s,
                 'final_rotation_deg': self.final_rotation_deg, 'drift_m': self.drift_m,
                 'z_max_m': self.z_max_m, 'wall_s': self.wall_s, 'dt_s': self.dt_s,
@@ -293,7 +240,7 @@ def _make_rule(condition: TrialCondition, controller: Any) -> Any:
     from sgi_common.control.rule import ThresholdRule
 
     if controller is None:
-        controller = ControllerConfig(mode=condition.mode,
+        controller = ControllerConfig(mode=condition.mode.value,
                                       omega_start_dps=condition.omega_start_dps,
                                       duty=condition.duty)
     if isinstance(controller, ControllerConfig):

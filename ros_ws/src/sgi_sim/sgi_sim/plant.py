@@ -17,12 +17,13 @@ from dataclasses import dataclass, replace
 import math
 from typing import Protocol
 
+from sgi_common.condition import ConditionError, Mode, PlantKind, SideWall, TrialCondition
 from sgi_dem.bladder import BladderModel
 from sgi_dem.scene import BladderConfig
 
 from sgi_sim.sim_errors import PlantError, SimConfigError
 
-PLANTS = ('dem', 'scripted')
+PLANTS = tuple(k.value for k in PlantKind)
 
 
 
@@ -175,26 +176,25 @@ class DemPlant:
 
     @classmethod
     def from_settings(cls, ballast: int, bed_seed: int, scene_file: str = '',
-                      log=None, side_wall: str | None = None,
+                      log=None, side_wall: SideWall | str | None = None,
                       side_wall_gap_m: float = 0.01) -> DemPlant:
         """Build the SimTrial (bed from the cache, or prepared and cached now: slow once).
 
-        ``side_wall`` None (periodic region, released at its centre) or 'left'/'right': a
+        ``side_wall`` none/None (periodic region, released at its centre) or left/right: a
         walled region (its own bed), the intruder released ``side_wall_gap_m`` (m, rim to
         wall) from that wall, the bladder on the side away from it
-        (:meth:`sgi_dem.trial.TrialCondition.scene_for`).
+        (:func:`sgi_dem.trial.scene_for`).
         """
-        from sgi_dem.errors import SceneConfigError
         from sgi_dem.scene import SceneConfig, default_scene
-        from sgi_dem.trial import SimTrial, TrialCondition
+        from sgi_dem.trial import SimTrial
 
         scene = SceneConfig.from_yaml(scene_file) if scene_file else default_scene()
-        # The controller is the ROS graph's: the plant itself runs passive (mode off).
-        condition = TrialCondition(ballast=int(ballast), mode='off', side_wall=side_wall,
-                                   side_wall_gap_m=float(side_wall_gap_m))
         try:
-            condition.validate()
-        except SceneConfigError as exc:
+            # The controller is the ROS graph's: the plant itself runs passive (mode off).
+            condition = TrialCondition(ballast_units=int(ballast), mode=Mode.OFF,
+                                       side_wall=side_wall,
+                                       side_wall_gap_m=float(side_wall_gap_m))
+        except ConditionError as exc:
             raise SimConfigError('dem.side_wall, dem.side_wall_gap_m',
                                  (side_wall, side_wall_gap_m), str(exc)) from exc
         return cls(SimTrial(scene, condition, seed=int(bed_seed), log=log))
@@ -211,9 +211,9 @@ class DemPlant:
     def wall_x_cell_m(self) -> float | None:
         """x of the side wall's face in ``sgi_cell`` (m), None without a side wall."""
         side = self._trial.condition.side_wall
-        if side is None:
+        if not side.present:
             return None
-        wall = 0.0 if side == 'left' else float(self._trial.scene.region_width_m)
+        wall = 0.0 if side is SideWall.LEFT else float(self._trial.scene.region_width_m)
         return wall - self._origin[0]
 
     @property

@@ -10,13 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from sgi_common.side_wall import GAP_MAX_M, WALL_SIDES
+from sgi_common.condition import PlantKind, SideWall
+from sgi_common.side_wall import GAP_MAX_M
 
 from sgi_sim.sim_errors import SimConfigError
 
 INTERFACES = ('topics', 'http')
-SIDE_WALLS = ('none', *WALL_SIDES)
-PLANTS = ('dem', 'scripted')
+SIDE_WALLS = tuple(s.value for s in SideWall)
+PLANTS = tuple(k.value for k in PlantKind)
 TIME_MODES = ('lockstep', 'free')
 
 
@@ -173,5 +174,5 @@ def _check_number(name: str, value: object, bounds: tuple[float, float] | None,
 
 
 def side_wall_of(value: str) -> str | None:
-    """``dem.side_wall`` as :class:`sgi_dem.trial.TrialCondition` takes it ('none' -> None)."""
-    return None if value == 'none' else value
+    """``dem.side_wall`` with 'none' as None (the node's log line names a wall or none)."""
+    return None if SideWall.parse(value) is SideWall.NONE else value
