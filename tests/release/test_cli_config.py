@@ -5,8 +5,9 @@ from pathlib import Path
 
 import pytest
 from sgi_common.condition import SideWall
+from sgi_common.params import defaults
 from sgi_release.errors import TrialConfigError
-from sgi_release.interlocks import RELEASE_PARAMETERS, parameter_problem
+from sgi_release.release_config import PARAMETERS, parameter_problem
 from sgi_release.trial import TrialConfig
 from sgi_release.trial_config import load_trial_config, parse
 import yaml
@@ -21,7 +22,7 @@ def test_trial_yaml_equals_the_defaults():
 def test_release_node_yaml_equals_the_declared_defaults():
     values = yaml.safe_load((CONFIG / 'release_node.yaml').read_text())
     params = values['release_node']['ros__parameters']
-    assert params == {name: spec[0] for name, spec in RELEASE_PARAMETERS.items()}
+    assert params == defaults(PARAMETERS)
 
 
 @pytest.mark.parametrize('name, value', [

@@ -5,66 +5,44 @@ release instant on ``release`` (sensor_msgs/TimeReference, latched) and ``/diagn
 The decisions live in :mod:`sgi_release.interlocks`; this file only wires them to ROS and
 to :class:`sgi_bridge.firmware_client.ReleaseClient`. The HTTP calls run in the service
 callback group (one magnet request at a time) of a multi-threaded executor, so the
-subscriptions that feed the interlocks keep being served meanwhile.
+subscriptions that feed the interlocks keep being served meanwhile. The parameters are
+:data:`sgi_release.release_config.PARAMETERS`; ``main`` is
+:func:`sgi_common.ros.node_runner.run_node`.
 """
 
 from __future__ import annotations
 
 import json
 import threading
+from typing import Any
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
-import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, TimeReference
 from sgi_bridge.errors import DeviceError
 from sgi_bridge.firmware_client import ReleaseClient
+from sgi_common import topics
+from sgi_common.ros import diagnostics, parameters
+from sgi_common.ros.node_runner import run_node
+from sgi_common.ros.qos import QosKind, profile, topic_profile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sgi_release.errors import InterlockRefused
 from sgi_release.interlocks import (
-    RELEASE_PARAMETERS,
     InterlockConfig,
     ReleaseInterlocks,
-    parameter_problem,
     parse_gyro_bias,
     parse_recorder_status,
 )
+from sgi_release.release_config import INTERLOCK_SWITCHES, PARAMETERS
 
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Only liveness matters here: best effort, shallow, never slows the bridge.
-IMU_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                     reliability=ReliabilityPolicy.BEST_EFFORT,
-                     durability=DurabilityPolicy.VOLATILE)
 DIAG_NAME = 'sgi_release: release board'
-
-
-def _descriptor(name: str) -> ParameterDescriptor:
-    default, description, bounds = RELEASE_PARAMETERS[name]
-    desc = ParameterDescriptor(name=name, description=description)
-    if isinstance(default, bool):
-        desc.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, str):
-        desc.type = ParameterType.PARAMETER_STRING
-    else:
-        desc.type = ParameterType.PARAMETER_DOUBLE
-        desc.floating_point_range = [FloatingPointRange(
-            from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
-    return desc
+#: Every node's /diagnostics is read (the bridge's boot_id): deeper than one node's burst.
+DIAGNOSTICS_SUB_DEPTH = 50
 
 
 class ReleaseNode(Node):
@@ -73,15 +51,10 @@ class ReleaseNode(Node):
     def __init__(self) -> None:
         super().__init__('release_node')
         self._lock = threading.Lock()
-        for name, (default, _d, _b) in RELEASE_PARAMETERS.items():
-            self.declare_parameter(name, default, _descriptor(name))
-        values = {name: self.get_parameter(name).value for name in RELEASE_PARAMETERS}
-        for name, value in values.items():
-            problem = parameter_problem(name, value)
-            if problem:
-                raise ValueError(problem)
+        # A bad start-up value stops the node (exit 2) with the reason a later set gets.
+        values = parameters.declare(self, PARAMETERS)
         self._values = values
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        parameters.on_set_check(self, PARAMETERS, self._on_parameter_changes)
         self._interlocks = ReleaseInterlocks(self._interlock_config(values))
         self._client = self._make_client(values)
         self._boot_id: str | None = None
@@ -94,15 +67,20 @@ class ReleaseNode(Node):
 
         services = MutuallyExclusiveCallbackGroup()
         inputs = MutuallyExclusiveCallbackGroup()
-        self._release_pub = self.create_publisher(TimeReference, 'release', LATCHED_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, IMU_QOS,
+        self._release_pub = self.create_publisher(TimeReference, topics.RELEASE.name,
+                                                  topic_profile(topics.RELEASE))
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
+                                               topic_profile(topics.DIAGNOSTICS))
+        # Only liveness matters here: best effort, shallow, never slows the bridge.
+        self.create_subscription(Imu, topics.IMU.name, self._on_imu, profile(QosKind.LIVENESS),
                                  callback_group=inputs, raw=True)
-        self.create_subscription(String, 'gyro_bias', self._on_gyro_bias, LATCHED_QOS,
-                                 callback_group=inputs)
-        self.create_subscription(String, 'recorder/status', self._on_recorder_status,
-                                 LATCHED_QOS, callback_group=inputs)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50,
+        self.create_subscription(String, topics.GYRO_BIAS.name, self._on_gyro_bias,
+                                 topic_profile(topics.GYRO_BIAS), callback_group=inputs)
+        self.create_subscription(String, topics.RECORDER_STATUS.name, self._on_recorder_status,
+                                 topic_profile(topics.RECORDER_STATUS), callback_group=inputs)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name,
+                                 self._on_diagnostics,
+                                 topic_profile(topics.DIAGNOSTICS, DIAGNOSTICS_SUB_DEPTH),
                                  callback_group=inputs)
         self.create_service(Trigger, 'magnet/hold', self._on_hold, callback_group=services)
         self.create_service(Trigger, 'magnet/release', self._on_release,
@@ -114,9 +92,7 @@ class ReleaseNode(Node):
         self.get_logger().info(
             f'release node ready: board {values["device_url"]} '
             f'(boot_id {self._boot_id or "unknown"}), interlocks '
-            + ', '.join(k for k in ('require_magnet_holding', 'require_imu',
-                                    'require_gyro_calibration', 'require_recording')
-                        if values[k]))
+            + ', '.join(k for k in INTERLOCK_SWITCHES if values[k]))
 
     # ---- parameters ------------------------------------------------------------------------
     @staticmethod
@@ -136,12 +112,8 @@ class ReleaseNode(Node):
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
-        for name, value in changes.items():
-            problem = parameter_problem(name, value)
-            if problem:
-                return SetParametersResult(successful=False, reason=problem)
+    def _on_parameter_changes(self, changes: dict[str, Any]) -> str | None:
+        """Apply checked changes: new interlock settings, a new client for a new board."""
         values = {**self._values, **changes}
         with self._lock:
             self._values = values
@@ -150,7 +122,7 @@ class ReleaseNode(Node):
                 self._client.close()
                 self._client = self._make_client(values)
                 self._boot_id = None
-        return SetParametersResult(successful=True)
+        return None
 
     # ---- inputs ----------------------------------------------------------------------------
     def _on_imu(self, _raw: bytes) -> None:
@@ -282,14 +254,12 @@ class ReleaseNode(Node):
         self._refresh_board()
         locks = self._interlocks
         refusals = locks.refusals(self._now_ns())
-        status = DiagnosticStatus(name=DIAG_NAME, hardware_id=f'sgi-release/{self._boot_id}')
         if self._board_error:
-            status.level, status.message = DiagnosticStatus.ERROR, self._board_error
+            level, message = diagnostics.ERROR, self._board_error
         elif refusals:
-            status.level = DiagnosticStatus.OK
-            status.message = 'release not allowed now: ' + refusals[0].interlock
+            level, message = diagnostics.OK, 'release not allowed now: ' + refusals[0].interlock
         else:
-            status.level, status.message = DiagnosticStatus.OK, 'ready to release'
+            level, message = diagnostics.OK, 'ready to release'
         values = {
             'device_url': self._values['device_url'], 'boot_id': str(self._boot_id),
             'magnet_on': str(self._magnet_on),
@@ -297,31 +267,21 @@ class ReleaseNode(Node):
             'releases': str(locks.releases), 'refusals': str(self._refusals),
             'last_refusal': self._last_refusal, 'board_errors': str(self._errors),
             'would_refuse': '; '.join(str(r) for r in refusals)}
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(array)
+        diagnostics.publish_status(self._diag_pub, self.get_clock().now().to_msg(), DIAG_NAME,
+                                   level, message, values,
+                                   hardware_id=f'sgi-release/{self._boot_id}')
 
     def close(self) -> None:
         self._client.close()
 
+    def before_shutdown(self, _executor: Executor) -> None:
+        """The spin loop has ended: close the board's HTTP connection."""
+        self.close()
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=3)
-    try:
-        node = ReleaseNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown()
+
+def main(args: list[str] | None = None) -> int:
+    # Three threads: a magnet request (HTTP) never holds up the interlocks' subscriptions.
+    return run_node(ReleaseNode, args, name='release_node', threads=3)
 
 
 if __name__ == '__main__':

@@ -20,9 +20,9 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.client import Client
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import BatteryState, Imu
+from sgi_common import topics
 from sgi_common.cdr import CdrError, imu_stamp_and_omega_z
 from sgi_common.condition import TrialCondition
 from sgi_common.records import (
@@ -33,18 +33,16 @@ from sgi_common.records import (
     RecorderStatus,
     TrialEvent,
 )
+from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sgi_release.summary import TrialSummary, write_summary_json
 from sgi_release.trial import Done, Trial, TrialConfig
 
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+# Deeper than the publisher's history: a busy tick must not lose the samples of the fall.
+IMU_SUB_DEPTH = 5000
+DIAGNOSTICS_SUB_DEPTH = 50  # every node's /diagnostics arrives here
 TICK_PERIOD_S = 0.01
 IMU_FRESH_S = 0.5  # check_boards: an IMU sample at most this old
 RELEASE_DIAG_FRESH_S = 3.0  # ... and a release-node status this recent that hears the IMU
@@ -80,6 +78,7 @@ class TrialRunnerNode(Node):
         self._check: tuple[Done, float] | None = None
         self._check_missing: list[str] = []
         self._abort_reason: str | None = None
+        self._interrupted = False
         self._release_hears_imu_s: float | None = None
         self._pending_release: tuple[Done, float] | None = None
         self._pending_metadata: dict[str, Done] = {}
@@ -93,17 +92,24 @@ class TrialRunnerNode(Node):
                 'controller/arm', 'controller/disarm', 'recorder/start', 'recorder/stop')}
         self._params_client = self.create_client(
             SetParameters, f'/{settings.controller_node}/set_parameters')
-        self._metadata_pub = self.create_publisher(String, 'trial/metadata', LATCHED_QOS)
-        self._events_pub = self.create_publisher(String, 'trial/events', LATCHED_QOS)
+        self._metadata_pub = self.create_publisher(String, topics.TRIAL_METADATA.name,
+                                                   topic_profile(topics.TRIAL_METADATA))
+        self._events_pub = self.create_publisher(String, topics.TRIAL_EVENTS.name,
+                                                 topic_profile(topics.TRIAL_EVENTS))
+
+        def subscribe(msg_type: type, topic: topics.Topic, callback: Callable,
+                      depth: int | None = None, raw: bool = False) -> None:
+            self.create_subscription(msg_type, topic.name, callback,
+                                     topic_profile(topic, depth), raw=raw)
+
         # Raw: the two fields are read from the CDR bytes (see imu_stamp_and_omega_z).
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, SENSOR_QOS, raw=True)
-        self.create_subscription(BatteryState, 'battery', self._on_battery, 10)
-        self.create_subscription(String, 'controller/trigger', self._on_trigger, LATCHED_QOS)
-        self.create_subscription(String, 'autonomous/triggered', self._on_device_trigger,
-                                 LATCHED_QOS)
-        self.create_subscription(String, 'recorder/status', self._on_recorder_status,
-                                 LATCHED_QOS)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
+        subscribe(Imu, topics.IMU, self._on_imu, IMU_SUB_DEPTH, raw=True)
+        subscribe(BatteryState, topics.BATTERY, self._on_battery)
+        subscribe(String, topics.CONTROLLER_TRIGGER, self._on_trigger)
+        subscribe(String, topics.AUTONOMOUS_TRIGGERED, self._on_device_trigger)
+        subscribe(String, topics.RECORDER_STATUS, self._on_recorder_status)
+        subscribe(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                  DIAGNOSTICS_SUB_DEPTH)
         self.trial = Trial(condition, self, self._now_s, config, trial_id=settings.trial_id)
         self._last_step = self.trial.step
         self.create_timer(TICK_PERIOD_S, self._on_tick)
@@ -173,6 +179,29 @@ class TrialRunnerNode(Node):
                 done, _ = self._pending_release
                 self._pending_release = None
                 self._trigger('magnet/release', done)
+
+    # ---- run_node hooks: the first SIGINT/SIGTERM aborts through the cleanup -------------
+    def on_stop_signal(self, signum: int) -> bool:
+        """End the trial through its cleanup (pump off, bag closed) while ROS still works;
+        a second signal makes run_node leave at once (exit 130)."""
+        self._interrupted = True
+        self.request_abort(f'interrupted by signal {signum}')
+        return True
+
+    def is_done(self) -> bool:
+        return self.finished.done()
+
+    def exit_code(self) -> int:
+        """Print the summary; 0 if the trial succeeded, 130 if a signal aborted it, else 1."""
+        summary = self.summary
+        if summary is None:
+            return 1
+        print(summary.text(), flush=True)
+        print('summary: ' + ', '.join(str(p) for p in self.summary_files), flush=True)
+        if summary.outcome == 'ok':
+            return 0
+        print(f'FAILED at step {summary.failed_step}: {summary.failure}', flush=True)
+        return 130 if self._interrupted else 1
 
     def request_abort(self, reason: str) -> None:
         """Ctrl-C / SIGTERM: end the trial through the cleanup (pump off, bag closed)."""
@@ -361,13 +390,10 @@ class TrialRunnerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Parse the ``trial`` arguments, run one trial, return the exit code."""
-    import signal
     import sys
 
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
+    from sgi_common.ros.node_runner import run_node
 
     from sgi_release.errors import SgiReleaseError
     from sgi_release.trial_config import parse
@@ -378,41 +404,5 @@ def main(args: list[str] | None = None) -> int:
     except SgiReleaseError as exc:
         print(f'trial: {exc}', file=sys.stderr)
         return 2
-    # Our own SIGINT/SIGTERM handling: the first one aborts the trial through its cleanup
-    # (pump off, bag closed) while ROS still works; a second one leaves at once.
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    interrupted = []
-    executor = SingleThreadedExecutor()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        interrupted.append(signum)
-        if len(interrupted) > 1 or node is None:
-            raise KeyboardInterrupt
-        node.request_abort(f'interrupted by signal {signum}')
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    code = 1
-    try:
-        node = TrialRunnerNode(condition, config, RunnerSettings(
-            ns.trial_id, ns.output_dir, ns.summary_path, ns.controller_node))
-        executor.add_node(node)
-        executor.spin_until_future_complete(node.finished)
-        summary = node.summary
-        if summary is not None:
-            print(summary.text(), flush=True)
-            print('summary: ' + ', '.join(str(p) for p in node.summary_files), flush=True)
-            if summary.outcome == 'ok':
-                code = 0
-            else:
-                print(f'FAILED at step {summary.failed_step}: {summary.failure}', flush=True)
-                code = 130 if interrupted else 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown()
-    return code
+    settings = RunnerSettings(ns.trial_id, ns.output_dir, ns.summary_path, ns.controller_node)
+    return run_node(lambda: TrialRunnerNode(condition, config, settings), argv, name='trial')

@@ -1,0 +1,56 @@
+"""release_node's parameters: one table (ROS-free) of names, defaults, units and ranges.
+
+``release_node`` declares :data:`PARAMETERS` with :func:`sgi_common.ros.parameters.declare`
+(bad values refused with the reason, never clamped); ``config/release_node.yaml`` holds
+exactly the defaults (a test compares them) and ``docs/interfaces/release_node.md`` shows
+the table.
+"""
+
+from __future__ import annotations
+
+from sgi_common.params import ParamSpec, ParamValueError, by_name, check
+
+
+def _check_url(url: str) -> str | None:
+    return None if url.startswith(('http://', 'https://')) else \
+        'must start with http:// or https://'
+
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('device_url', 'http://127.0.0.1:8081',
+              'release board base URL (http:// or https://)', validator=_check_url),
+    ParamSpec('token', '', 'bearer token of the release board; empty: none (never logged)'),
+    ParamSpec('request_timeout_s', 0.5, 'timeout of one HTTP request to the release board',
+              's', 0.01, 10.0),
+    ParamSpec('imu_silence_timeout_s', 0.5,
+              'refuse a release when no imu/data_raw for this long', 's', 0.001, 60.0),
+    ParamSpec('recorder_status_timeout_s', 3.0,
+              'a recorder/status older than this does not count', 's', 0.1, 600.0),
+    ParamSpec('require_magnet_holding', True,
+              'refuse a release without a magnet/hold before it'),
+    ParamSpec('require_imu', True, 'refuse a release while the IMU is silent'),
+    ParamSpec('require_gyro_calibration', True,
+              'refuse a release without a gyro calibration after the last hold (same '
+              'intruder boot_id)'),
+    ParamSpec('require_recording', True,
+              'refuse a release while the recorder is not recording'),
+    ParamSpec('diagnostics_period_s', 1.0,
+              'period of /diagnostics and of the board health check', 's', 0.05, 60.0),
+)
+PARAMETERS_BY_NAME = by_name(PARAMETERS)
+#: The interlock switches, in the order the start-up line lists them.
+INTERLOCK_SWITCHES = ('require_magnet_holding', 'require_imu', 'require_gyro_calibration',
+                      'require_recording')
+
+
+def parameter_problem(name: str, value: object) -> str | None:
+    """Why ``value`` is not acceptable for release-node parameter ``name`` (None: fine, or
+    not a release-node parameter)."""
+    spec = PARAMETERS_BY_NAME.get(name)
+    if spec is None:
+        return None
+    try:
+        check(spec, value)
+    except ParamValueError as error:
+        return str(error)
+    return None
