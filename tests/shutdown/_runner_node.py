@@ -1,13 +1,15 @@
 """A minimal node run by ``run_node`` (started as a process by test_node_runner.py).
 
-Usage: ``python _runner_node.py {single,multi,winding} [--ros-args -p period_s:=...]``.
+Usage: ``python _runner_node.py {single,multi,winding,slowstart} [--ros-args -p ...]``.
 ``winding`` handles the first stop signal itself and ends by itself one tick later, with
-exit code 7, so the hooks of run_node are all exercised.
+exit code 7, so the hooks of run_node are all exercised. ``slowstart`` prints its ready line
+and then goes on building itself for 1 s (as a node whose constructor asks a board).
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 
 from rclpy.node import Node
 from sgi_common.params import ParamSpec
@@ -20,7 +22,7 @@ SPECS = (ParamSpec('period_s', 0.05, 'Period of the tick', 's', 0.01, 1.0),
 
 
 class RunnerNode(Node):
-    def __init__(self, winding: bool) -> None:
+    def __init__(self, winding: bool, slow_start: bool = False) -> None:
         super().__init__('runner_node')
         values = declare(self, SPECS)
         self._label = values['label']
@@ -30,6 +32,8 @@ class RunnerNode(Node):
         self._pub = self.create_publisher(String, 'runner/tick', 10)
         self.create_timer(values['period_s'], self._tick)
         print(f'{self._label} ready', flush=True)
+        if slow_start:
+            threading.Event().wait(1.0)  # still in the constructor when the signal comes
 
     def _tick(self) -> None:
         self._pub.publish(String(data='tick'))
@@ -55,7 +59,7 @@ class RunnerNode(Node):
 
 def main() -> int:
     kind = sys.argv[1]
-    return run_node(lambda: RunnerNode(kind == 'winding'), args=sys.argv,
+    return run_node(lambda: RunnerNode(kind == 'winding', kind == 'slowstart'), args=sys.argv,
                     name='runner_node', threads=3 if kind == 'multi' else 1)
 
 

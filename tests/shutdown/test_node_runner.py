@@ -75,3 +75,11 @@ def test_a_node_that_winds_down_ends_by_itself_and_a_second_signal_forces_130(la
     slow.popen.send_signal(signal.SIGINT)
     assert _wait(slow) == 130, slow.output()
     assert 'slow before_shutdown' in slow.output()
+
+
+def test_a_signal_while_the_node_is_built_is_handled_once_it_exists(launcher):
+    proc = _start(launcher, 'slowstart')
+    proc.wait_for_output('runner ready', timeout=30.0)
+    proc.popen.send_signal(signal.SIGINT)
+    assert _wait(proc) == 0, proc.output()
+    assert 'runner before_shutdown' in proc.output()

@@ -26,8 +26,11 @@ Optional hooks, looked up on the node (duck typing):
 - ``is_done() -> bool``: the loop ends when it returns True.
 - ``exit_code() -> int``: the process exit code after the loop ended (default 0).
 
-Exit codes: 0 normal end or one stop signal; 2 refused configuration; 130 interrupted
-before the node was up or by a second signal while it was winding down; else the node's
+A stop signal that arrives while ``factory()`` runs is handled as soon as the node exists
+(a second one leaves the constructor at once).
+
+Exit codes: 0 normal end or one stop signal; 2 refused configuration; 130 two signals
+before the node was up, or a second signal while it was winding down; else the node's
 ``exit_code()``.
 """
 
@@ -93,13 +96,22 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *,
     rclpy.init(args=None if args is None else list(args),
                signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    state: dict[str, Any] = {'node': None, 'signals': 0, 'winding': False, 'forced': False}
+    state: dict[str, Any] = {'node': None, 'signals': 0, 'pending': None, 'winding': False,
+                            'forced': False}
 
     def on_signal(signum: int, _frame: object) -> None:
         state['signals'] += 1
         node = state['node']
         if node is None:
-            raise KeyboardInterrupt  # still being built: leave the constructor at once
+            if state['pending'] is not None:
+                raise KeyboardInterrupt  # a second one while the node is built: leave now
+            # The node is still being built (its ready line may already be out): handle the
+            # signal as soon as it exists.
+            state['pending'] = signum
+            return
+        handle_stop(node, signum)
+
+    def handle_stop(node: Node, signum: int) -> None:
         if state['winding']:
             state['forced'] = True  # a second signal while the node winds down: leave now
         else:
@@ -122,6 +134,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *,
                   flush=True)
             return EXIT_CONFIG
         state['node'] = node
+        if state['pending'] is not None:
+            handle_stop(node, state['pending'])
         executor.add_node(node)
         is_done = getattr(node, 'is_done', None)
         # spin_once returns after each callback (or hand-off) or after SPIN_PERIOD_S idle.
