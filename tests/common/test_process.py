@@ -41,6 +41,7 @@ def test_an_exit_before_the_line_names_the_code_and_quotes_the_output(tmp_path):
 def test_a_line_that_never_comes_times_out(tmp_path):
     proc = start(tmp_path, 'print("still working", flush=True)\nimport time\ntime.sleep(30)')
     try:
+        proc.wait_for_output('still working', timeout_s=20.0)  # started, however loaded
         with pytest.raises(OutputTimeout, match="did not print 'ready' within 0.3 s") as info:
             proc.wait_for_output('ready', timeout_s=0.3)
         assert 'still working' in info.value.tail
