@@ -52,7 +52,7 @@ def pytest_configure(config) -> None:
     for line in ('unit: no ROS node and no child process; the whole set runs in about a minute',
                  'graph: starts ROS nodes or processes (real rclpy, real executables)',
                  'ros: starts real rclpy nodes (in this process or as separate processes)',
-                 'slow: takes more than about 20 s'):
+                 'slow: more than about 2 s of CPU on an idle machine, or a long wait'):
         config.addinivalue_line('markers', line)
 
 

@@ -189,6 +189,7 @@ def test_aggregate_mean_std_and_curves_equal_the_closed_forms(tmp_path):
         np.mean([t.trigger_time_s() for t in REPETITIONS[2:]]))
 
 
+@pytest.mark.slow
 def test_report_tables_and_summary_on_a_synthetic_campaign(tmp_path):
     folder = tmp_path / 'campaign'
     bags = campaign(folder)

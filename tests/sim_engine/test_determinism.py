@@ -35,6 +35,7 @@ def _scene(dt=None, threads=None, plate=0.25, seed=5, drop=1e-4):
     return Engine(cfg, grains, Walls(width=0.12), intruder=body)
 
 
+@pytest.mark.slow
 def test_same_state_gives_bit_identical_results_across_threads_and_restarts():
     runs = []
     for threads in (1, 2):
@@ -84,6 +85,7 @@ def test_settled_bed_stays_at_rest(plate):
     assert abs(eng.energies()['drift']) < 1e-3 * eng.energies()['dissipated']
 
 
+@pytest.mark.slow
 def test_intruder_trajectory_converges_with_dt():
     dt0 = 8e-6
     ys = []

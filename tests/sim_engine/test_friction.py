@@ -58,6 +58,7 @@ def test_block_slides_above_atan_mu():
     assert abs(a / a_ref - 1) < 0.01, f'a = {a:.4f} vs g(sin - mu cos) = {a_ref:.4f} m/s^2'
 
 
+@pytest.mark.slow
 def test_block_sticks_below_atan_mu():
     """At 25 deg (tan = 0.47 < mu) the block only loads its tangential spring: the
     displacement stays below twice the static spring length and the speed decays (the
@@ -80,6 +81,7 @@ def test_block_sticks_below_atan_mu():
     assert st.vx < 1e-4
 
 
+@pytest.mark.slow
 def test_rolling_acceleration_is_size_independent():
     theta = 20.0                                  # tan < 3 mu: rolls without slipping
     th = math.radians(theta)
@@ -131,6 +133,7 @@ def _detach_angle(r_big, scheme, mu=5.0):
     raise AssertionError('the grain never left the disk')
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('r_big', [2.5e-3, R_BIG])
 def test_grain_rolls_off_a_fixed_disk_at_the_rigid_body_angle(r_big):
     phi = _detach_angle(r_big, 'synchronized')
