@@ -196,6 +196,29 @@ def test_virtual_board_autonomous_and_calibration():
         release.release()
 
 
+def test_virtual_board_runs_the_firmware_models_rules():
+    """The rules the virtual board shares with the HTTP emulator (sgi_common.firmware): a
+    disarm turns off the pump the mode turned on (the next sample reports it), a pump
+    command below the battery cut-off is refused, the threshold must be within full scale."""
+    board = VirtualIntruderBoard(np.random.default_rng(1), gyro_lsb_per_dps=65.5,
+                                 battery_start_v=6.6, battery_drain_v_per_s=1.0)
+    board.set_autonomous(True, 70.0, 1.0, latch=True)
+    assert board.take_sample((0, 8192, 0, 0, 0, 6550), 0, 0, 0.002).pump_change == 1.0
+    board.set_autonomous(False)
+    assert board.pump_duty == 0.0 and board.triggered is None
+    assert board.take_sample((0, 8192, 0, 0, 0, 6550), 2000, 2, 0.002).pump_change == 0.0
+    assert board.set_pump(1.0) == 1.0
+    for k in range(60):  # 1 V/s at full duty: below 6.5 V within 0.1 s
+        sample = board.take_sample((0, 8192, 0, 0, 0, 0), 4000 + 2000 * k, 4 + 2 * k, 0.002)
+        if sample.pump_change is not None:
+            break
+    assert sample.pump_change == 0.0 and board.battery_v < 6.5
+    with pytest.raises(BoardStateError, match='battery low'):
+        board.set_pump(0.5)
+    with pytest.raises(SimConfigError, match='omega_start_dps'):
+        board.set_autonomous(True, 600.0)  # above the 500 deg/s full scale
+
+
 def test_config_yaml_equals_declared_defaults():
     data = yaml.safe_load((TOP / 'ros_ws/src/sgi_sim/config/sim_node.yaml').read_text())
     params = data['sim_node']['ros__parameters']
