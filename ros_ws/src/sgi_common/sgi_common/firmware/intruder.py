@@ -30,7 +30,9 @@ Behaviour the contract leaves open, chosen here (and relied on by the tests):
   it expired the mode stays quiet (whatever ``gz`` does) until it is armed again or disarmed,
   which clears ``max_on_expired`` like ``triggered``;
 - each sample: timers, calibration, bias, autonomous mode, then the battery drains over the
-  sample interval at the duty now applied, then the 6.5 V cut-off.
+  sample interval at the duty now applied, then the 6.5 V cut-off;
+- ``t_us`` wraps at 2**32 us (71.6 min) as the contract says; ``seq`` is counted without the
+  wrap (it would reach 2**32 after 49.7 days of uptime at 1 kHz, beyond any session).
 """
 
 from __future__ import annotations
@@ -215,7 +217,8 @@ class IntruderFirmware:
         self._boot(boot_id, t_us_start)
 
     def _boot(self, boot_id: str, t_us_start: int) -> None:
-        if not (isinstance(boot_id, str) and len(boot_id) == 8):
+        if not (isinstance(boot_id, str) and len(boot_id) == 8
+                and all(c in '0123456789abcdef' for c in boot_id)):
             raise FirmwareValueError('boot_id', boot_id, 'must be 8 hex digits')
         if not (_is_int(t_us_start) and 0 <= t_us_start < U32_MODULUS):
             raise FirmwareValueError('t_us_start', t_us_start, 'must be in 0..2**32-1')

@@ -24,9 +24,11 @@ class ReleaseFirmware:
         self._boot(boot_id, t_us_start)
 
     def _boot(self, boot_id: str, t_us_start: int) -> None:
-        if not (isinstance(boot_id, str) and len(boot_id) == 8):
+        if not (isinstance(boot_id, str) and len(boot_id) == 8
+                and all(c in '0123456789abcdef' for c in boot_id)):
             raise FirmwareValueError('boot_id', boot_id, 'must be 8 hex digits')
-        if not (isinstance(t_us_start, int) and 0 <= t_us_start < U32_MODULUS):
+        if not (isinstance(t_us_start, int) and not isinstance(t_us_start, bool)
+                and 0 <= t_us_start < U32_MODULUS):
             raise FirmwareValueError('t_us_start', t_us_start, 'must be in 0..2**32-1')
         self._boot_id = boot_id
         self._t_us_start = t_us_start
