@@ -1,7 +1,9 @@
-"""Emulators of the two SGI ESP32 boards, speaking the firmware contract over HTTP.
+"""Emulators of the two SGI ESP32 boards, speaking the firmware contract (1.1) over HTTP.
 
 ``IntruderEmulator`` (MPU-6050 samples, pump, calibration, autonomous mode, battery) and
-``ReleaseEmulator`` (electromagnet), each with fault knobs switchable at run time.
+``ReleaseEmulator`` (electromagnet), each with fault knobs switchable at run time. The
+boards' rules are the pure models of :mod:`sgi_common.firmware`; the emulators add the clock,
+the sensor, HTTP and the faults.
 """
 
 from sgi_bridge.emulator.faults import RowFaults, TransportFaults

@@ -1,7 +1,7 @@
 """Emulator of the intruder board (``"device": "sgi-intruder"``), firmware contract 1.1.
 
 The board's rules (ring, bias, calibration, pump and its lease, autonomous mode and its
-inflation limit, battery cut-off, ``t_us``/``seq`` wrap) are those of the one pure model,
+inflation limit, battery cut-off, the ``t_us`` wrap) are those of the one pure model,
 :class:`sgi_common.firmware.intruder.IntruderFirmware`; this module gives it a clock, an IMU
 and HTTP. Samples are generated at exactly ``rate_hz`` of the DEVICE clock, which runs at
 (1 + drift_ppm * 1e-6) times host time; each sample's host time is known (ground truth for
