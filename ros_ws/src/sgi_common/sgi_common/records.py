@@ -268,7 +268,7 @@ class DeviceTrigger:
     NAME: ClassVar[str] = 'autonomous/triggered'
     seq: int
     t_us: int
-    stamp_ns: int
+    stamp_ns: int | None  # None while the bridge's clock is not synced to the board's
     boot_id: str | None = None
 
     def to_json(self) -> str:
@@ -279,7 +279,8 @@ class DeviceTrigger:
         data = _load(cls.NAME, text)
         n = cls.NAME
         return cls(_take(n, data, 'seq', 'int'), _take(n, data, 't_us', 'int'),
-                   _take(n, data, 'stamp_ns', 'int'), _take(n, data, 'boot_id', 'str', None))
+                   _take(n, data, 'stamp_ns', 'int', None),
+                   _take(n, data, 'boot_id', 'str', None))
 
 
 @dataclass(frozen=True, slots=True)

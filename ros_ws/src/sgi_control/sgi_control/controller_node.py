@@ -28,7 +28,6 @@ The onboard agreement check (does the firmware's trigger match the rule's?) is
 
 from __future__ import annotations
 
-import json
 import threading
 from typing import Any
 
@@ -51,6 +50,7 @@ from sgi_common.control.config import (
 )
 from sgi_common.control.errors import ArmRefused, ConfigError
 from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
+from sgi_common.records import DeviceTrigger, RecordError
 from sgi_common.ros import diagnostics, parameters, service
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import topic_profile
@@ -187,13 +187,17 @@ class ControllerNode(Node):
                 self.get_logger().info(f'release at {stamp_s:.6f} s (trial t = 0)')
 
     def _on_device_triggered(self, msg: String) -> None:
+        if msg.data.strip() == 'null':
+            return  # cleared: nothing was triggered
         try:
-            record = json.loads(msg.data)
-        except json.JSONDecodeError as error:
-            self._warn_once('bad_device_record', f'autonomous/triggered is not JSON: {error}')
+            trigger = DeviceTrigger.from_json(msg.data)
+        except RecordError as error:
+            self._warn_once('bad_device_record', f'unreadable autonomous/triggered: {error}')
             return
-        if not isinstance(record, dict) or not isinstance(record.get('stamp_ns'), int):
-            return  # cleared ("null") or incomplete: nothing was triggered
+        if trigger.stamp_ns is None:
+            return  # the bridge's clock is not synced: no instant to compare with ours
+        record = {'seq': trigger.seq, 't_us': trigger.t_us, 'stamp_ns': trigger.stamp_ns,
+                  'boot_id': trigger.boot_id}
         with self._lock:
             if not (self._rule.armed and self._armed_placement == 'onboard'
                     and self._config.mode == 'threshold'):
@@ -258,8 +262,8 @@ class ControllerNode(Node):
         out = ros_conv.trigger_record(verdict.event, 'onboard', 'device', verdict.agrees,
                                       controller_stamp_ns=verdict.controller_stamp_ns,
                                       device_t_us=record.get('t_us'),
-                                      boot_id=record.get('boot_id'))
-        out['stamp_ns'] = verdict.device_stamp_ns  # exact, not through float seconds
+                                      boot_id=record.get('boot_id'),
+                                      stamp_ns=verdict.device_stamp_ns)  # exact, not via s
         self._trigger_pub.publish(ros_conv.json_string(out))
         if verdict.agrees:
             self.get_logger().info(f'device trigger agrees with the rule: {out}')

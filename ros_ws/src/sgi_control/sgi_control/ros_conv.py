@@ -7,10 +7,10 @@ QoS profiles come from :mod:`sgi_common.ros.qos`, descriptors from
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 from sgi_common.control.rule import TriggerEvent
+from sgi_common.records import ControllerTrigger
 from std_msgs.msg import String
 
 
@@ -19,26 +19,20 @@ def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def json_string(record: dict[str, Any]) -> String:
+def json_string(record: dict[str, Any] | ControllerTrigger) -> String:
+    """A String of ``record``: a plain dict, or a sgi_common.records record."""
+    if isinstance(record, ControllerTrigger):
+        return String(data=record.to_json())
     return String(data=json.dumps(record, allow_nan=False))
 
 
 def trigger_record(event: TriggerEvent, placement: str, source: str,
-                   agrees: bool | None, **extra: Any) -> dict[str, Any]:
-    """The ``controller/trigger`` JSON object (keys documented in docs/interfaces.md)."""
-    record = {
-        't0_s': event.t0_s,
-        'stamp_ns': int(round(event.stamp_s * 1e9)),
-        'seq': event.seq,
-        'omega_rad_s': _finite_or_none(event.omega_rad_s),
-        'omega_dps': _finite_or_none(event.omega_dps),
-        'placement': placement,
-        'source': source,
-        'agrees': agrees,
-    }
-    record.update(extra)
-    return record
-
-
-def _finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None
+                   agrees: bool | None, stamp_ns: int | None = None,
+                   **extra: Any) -> ControllerTrigger:
+    """The ``controller/trigger`` record (docs/interfaces.md); ``stamp_ns`` exact when given
+    (else the event's stamp through float seconds); non-finite rates become null."""
+    return ControllerTrigger(
+        t0_s=event.t0_s,
+        stamp_ns=int(round(event.stamp_s * 1e9)) if stamp_ns is None else int(stamp_ns),
+        seq=event.seq, omega_rad_s=event.omega_rad_s, omega_dps=event.omega_dps,
+        placement=placement, source=source, agrees=agrees, extra=extra)
