@@ -12,26 +12,25 @@ from __future__ import annotations
 
 import importlib
 import json
-import math
+import sys
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sgi_common import topics
+from sgi_common.ros.diagnostics import publish_status
+from sgi_common.ros.node_runner import run_node
+from sgi_common.ros.parameters import declare
+from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from .bag_writer import INFINITE_DURATION
 from .msg_definitions import MessageDefinitionError
+from .recorder_config import PARAMETERS
 from .recorder_session import (
     COMMAND_TIMEOUT_S,
     RecordedTopic,
@@ -41,22 +40,6 @@ from .recorder_session import (
     next_bag_path,
     recording_info,
 )
-
-DEFAULT_TOPICS = [
-    'imu/data_raw', 'battery', 'pump/duty', 'pump/command', 'autonomous/triggered',
-    'gyro_bias', '/diagnostics', 'controller/trigger', 'controller/state', 'release',
-    'trial/events', 'trial/metadata', 'sim/pose', 'sim/twist', 'sim/torque',
-    'sim/bladder_radius', 'sim/bladder_torque', '/clock',
-]
-DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
-
-
-def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-
-
-def _int_range(lo: int, hi: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
 
 
 def _duration_dict(duration: Any) -> dict[str, int]:
@@ -104,13 +87,13 @@ class RecorderNode(Node):
         self._session = RecorderSession(p['queue_size'], self.get_logger(),
                                         command_timeout_s=COMMAND_TIMEOUT_S)
 
-        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                             history=HistoryPolicy.KEEP_LAST)
-        self._status_pub = self.create_publisher(String, 'recorder/status', latched)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._status_pub = self.create_publisher(
+            String, topics.RECORDER_STATUS.name, topic_profile(topics.RECORDER_STATUS))
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, topics.DIAGNOSTICS.name, topic_profile(topics.DIAGNOSTICS))
         self._metadata_sub = self.create_subscription(
-            String, 'trial/metadata', self._on_metadata, latched)
+            String, topics.TRIAL_METADATA.name, self._on_metadata,
+            topic_profile(topics.TRIAL_METADATA))
         self.create_service(Trigger, 'recorder/start', self._on_start)
         self.create_service(Trigger, 'recorder/stop', self._on_stop)
 
@@ -125,73 +108,20 @@ class RecorderNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
-        def ro(description: str, **extra: Any) -> ParameterDescriptor:
-            return ParameterDescriptor(description=description, read_only=True, **extra)
-
-        self.declare_parameter('topics', DEFAULT_TOPICS, ro(
-            'topics to record (relative names resolve in the node namespace); subscribed as '
-            'soon as they appear in the graph'))
-        self.declare_parameter('record_all', False, ro(
-            'also record every other topic of the graph (found on the discovery timer)'))
-        self.declare_parameter('exclude_topics', DEFAULT_EXCLUDE, ro(
-            'topics never recorded by record_all'))
-        self.declare_parameter('output_dir', 'bags', ParameterDescriptor(
-            description='directory the bags are created in (created if missing)'))
-        self.declare_parameter('bag_prefix', 'sgi', ParameterDescriptor(
-            description='bag names are <bag_prefix>_<YYYYmmdd-HHMMSS>_<n>'))
-        self.declare_parameter('flush_period_s', 0.5, ParameterDescriptor(
-            description='close the open chunk and flush at least this often, s (bounds what a '
-                        'crash loses); applies to the next bag',
-            floating_point_range=_float_range(0.01, 10.0)))
-        self.declare_parameter('chunk_size_bytes', 786432, ParameterDescriptor(
-            description='MCAP chunk size before compression, bytes; applies to the next bag',
-            integer_range=_int_range(4096, 64 * 1024 * 1024)))
-        self.declare_parameter('queue_size', 100000, ro(
-            'messages buffered between the callbacks and the writer thread; beyond: dropped',
-            integer_range=_int_range(100, 10_000_000)))
-        self.declare_parameter('subscription_depth', 1000, ro(
-            'keep-last depth of each recording subscription, messages (0.5 s at 2 kHz)',
-            integer_range=_int_range(10, 100_000)))
-        self.declare_parameter('discovery_period_s', 0.5, ro(
-            'period of the graph scan that subscribes to topics as they appear, s',
-            floating_point_range=_float_range(0.05, 60.0)))
-        self.declare_parameter('status_period_s', 1.0, ro(
-            'period of recorder/status and /diagnostics, s',
-            floating_point_range=_float_range(0.05, 60.0)))
-        self._params = {name: self.get_parameter(name).value for name in (
-            'topics', 'record_all', 'exclude_topics', 'output_dir', 'bag_prefix',
-            'flush_period_s', 'chunk_size_bytes', 'queue_size', 'subscription_depth',
-            'discovery_period_s', 'status_period_s')}
+        # The spec check refuses bad values at start and on every set, with the reason.
+        self._params = declare(self, PARAMETERS)
         self._requested = {self.resolve_topic_name(t) for t in self._params['topics'] if t}
         self._excluded = {self.resolve_topic_name(t) for t in self._params['exclude_topics']}
-        self._excluded.add(self.resolve_topic_name('recorder/status'))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._excluded.add(self.resolve_topic_name(topics.RECORDER_STATUS.name))
+        self.add_post_set_parameters_callback(self._on_parameters_set)
 
-    def _on_set_parameters(self, params: list) -> SetParametersResult:
-        for param in params:
-            value = param.value
-            if param.name in ('flush_period_s',):
-                if not isinstance(value, float) or not math.isfinite(value) or value <= 0:
-                    return SetParametersResult(
-                        successful=False, reason=f'{param.name}={value!r}: need a finite s > 0')
-            elif param.name == 'chunk_size_bytes':
-                if not isinstance(value, int) or value < 4096:
-                    return SetParametersResult(
-                        successful=False, reason=f'chunk_size_bytes={value!r}: need >= 4096')
-            elif param.name in ('output_dir', 'bag_prefix'):
-                if not isinstance(value, str) or not value.strip():
-                    return SetParametersResult(
-                        successful=False, reason=f'{param.name}={value!r}: need a non-empty str')
-                if param.name == 'bag_prefix' and ('/' in value or value.startswith('.')):
-                    return SetParametersResult(
-                        successful=False,
-                        reason=f'bag_prefix={value!r}: must be a plain name (no / or leading .)')
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        """Apply accepted changes (the writable ones take effect with the next bag)."""
         for param in params:
             if param.name in self._params:
                 self._params[param.name] = param.value
             if param.name == 'use_sim_time':
                 self._use_sim_time = bool(param.value)
-        return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ discovery
     def _wanted(self, name: str) -> bool:
@@ -321,17 +251,12 @@ class RecorderNode(Node):
     def _periodic_status(self) -> None:
         self._publish_status(force=True)
         level, message = self._session.health()
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [DiagnosticStatus(
-            level=_LEVELS[level], name=f'{self.get_name()}: recorder', message=message,
-            hardware_id='sgi_release',
-            values=[KeyValue(key=k, value=v)
-                    for k, v in self._session.diagnostic_values().items()])]
-        self._diag_pub.publish(array)
+        publish_status(self._diag_pub, self.get_clock().now().to_msg(),
+                       f'{self.get_name()}: recorder', level, message,
+                       self._session.diagnostic_values(), hardware_id='sgi_release')
 
     def shutdown(self) -> None:
-        """Close an open bag so it is readable (called on SIGINT/SIGTERM)."""
+        """Close an open bag so it is readable (on SIGINT/SIGTERM; a second call does nothing)."""
         try:
             path = self._session.shutdown()
         except RecorderSessionError as err:
@@ -340,25 +265,16 @@ class RecorderNode(Node):
         if path is not None:
             print(f'recorder_node: closed {path} on shutdown', flush=True)
 
+    def destroy_node(self) -> None:
+        # Always runs on the way out (also when the context was shut down from outside).
+        if hasattr(self, '_session'):
+            self.shutdown()
+        super().destroy_node()
 
-_LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
-           'ERROR': DiagnosticStatus.ERROR}
 
-
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    return run_node(RecorderNode, args, name='recorder_node')
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -25,14 +25,15 @@ from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from sgi_common import topics
 import yaml
 
 from .bag_reader import mcap_path
 from .bag_writer import BagError
 
 NS_PER_S = 1_000_000_000
-CLOCK_TOPIC = '/clock'
-CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+CLOCK_TOPIC = topics.CLOCK.name
+CLOCK_TYPE = topics.CLOCK.type_name
 # Depth of the replayed volatile topics: the recorded depth (rmw reports 0 for discovered
 # endpoints), but at least the interfaces' sensor depth: a replay that lags publishes bursts,
 # and a reliable writer can only repair a lost sample while it is still in its history.

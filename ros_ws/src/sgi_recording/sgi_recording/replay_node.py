@@ -36,14 +36,16 @@ import time
 from typing import Any
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
+from sgi_common import topics
+from sgi_common.ros.diagnostics import publish_status
+from sgi_common.ros.node_runner import run_node
+from sgi_common.ros.qos import topic_profile
 from std_srvs.srv import Trigger
 
 from .replay import (
@@ -177,9 +179,11 @@ class BagPlayNode(Node):
         self._clock_period_ns = 0
         self._last_clock_ns = 0
         if ns.clock is not None:
-            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10)
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC,
+                                                    topic_profile(topics.CLOCK))
             self._clock_period_ns = round(NS_PER_S / ns.clock)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
+                                               topic_profile(topics.DIAGNOSTICS))
         self.create_service(Trigger, 'bag_play/pause', self._on_pause)
         self.create_service(Trigger, 'bag_play/resume', self._on_resume)
         self.create_timer(TICK_S, self._on_tick)
@@ -312,7 +316,7 @@ class BagPlayNode(Node):
             self._clock_pub.publish(clock_msg(self._position_ns))
 
     def _publish_diagnostics(self) -> None:
-        level = DiagnosticStatus.WARN if self._skipped_types else DiagnosticStatus.OK
+        level = 'WARN' if self._skipped_types else 'OK'
         values = {
             'bag': str(self.replay.path), 'state': self._state,
             'published': str(self._published),
@@ -323,13 +327,16 @@ class BagPlayNode(Node):
             'skipped_topics': ','.join(sorted(self._skipped_types)),
             'skipped_messages': str(self._skipped_messages),
         }
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [DiagnosticStatus(
-            level=level, name='sgi_release: bag_play', hardware_id=str(self.replay.path),
-            message=f'{self._state}, {self._published} published',
-            values=[KeyValue(key=k, value=v) for k, v in values.items()])]
-        self._diag_pub.publish(array)
+        publish_status(self._diag_pub, self.get_clock().now().to_msg(), 'sgi_release: bag_play',
+                       level, f'{self._state}, {self._published} published', values,
+                       hardware_id=str(self.replay.path))
+
+    # ---- run_node hooks ---------------------------------------------------------------------
+    def is_done(self) -> bool:
+        return self.done.done()
+
+    def exit_code(self) -> int:
+        return int(self.done.result()) if self.done.done() else 0
 
 
 def main(args: list[str] | None = None) -> int:
@@ -348,20 +355,7 @@ def main(args: list[str] | None = None) -> int:
     except ReplayError as err:
         print(f'bag_play: {err}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    rclpy.init(args=ros_argv)
-    node = None
-    code = 0
-    try:
-        node = BagPlayNode(replay, ns)
-        rclpy.spin_until_future_complete(node, node.done)
-        code = node.done.result() if node.done.done() else 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(lambda: BagPlayNode(replay, ns), ros_argv, name='bag_play')
 
 
 if __name__ == '__main__':
