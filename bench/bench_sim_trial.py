@@ -37,6 +37,7 @@ def main() -> int:
 
     from _report import update_section
     from sgi_common.condition import TrialCondition
+    from sgi_common.control.trial_controller import threshold_controller
     from sgi_dem.bed import get_bed, prepare_bed
     from sgi_dem.engine import ContactParams, GrainSet
     from sgi_dem.engine.params import default_dt
@@ -61,13 +62,14 @@ def main() -> int:
 
     cond = TrialCondition(ballast_units=2, mode='threshold', omega_start_dps=70.0)
     # Warm-up (JIT from the numba cache) so the timed trial measures physics only.
-    run_trial(scene, cond, seeds[0], duration_s=0.005, bed=beds[seeds[0]], threads=1)
+    run_trial(scene, cond, seeds[0], threshold_controller, duration_s=0.005, bed=beds[seeds[0]],
+              threads=1)
     timings = []  # (threads, wall s, cpu s, load before, load after, result)
     for threads in args.threads:
         load0 = os.getloadavg()[0]
         cpu0 = time.process_time()
-        res = run_trial(scene, cond, seeds[0], duration_s=args.duration, bed=beds[seeds[0]],
-                        threads=threads)
+        res = run_trial(scene, cond, seeds[0], threshold_controller, duration_s=args.duration,
+                        bed=beds[seeds[0]], threads=threads)
         timings.append((threads, res.wall_s, time.process_time() - cpu0, load0,
                         os.getloadavg()[0], res))
         print(f'threads {threads}: {res.wall_s:.1f} s wall', flush=True)
@@ -98,7 +100,8 @@ def main() -> int:
     damp_rows = []
     for seed in damping_seeds:
         for name, sc in (('gamma_n = 6.8e6 (default)', scene), ('Tsuji e = 0.1', tsuji_scene)):
-            r = run_trial(sc, passive, seed, duration_s=args.duration, bed=beds[seed])
+            r = run_trial(sc, passive, seed, threshold_controller, duration_s=args.duration,
+                          bed=beds[seed])
             damp_rows.append((name, seed, r.final_rotation_deg, 100 * r.drift_m,
                               100 * r.z_max_m))
 

@@ -33,6 +33,7 @@ CONDITIONS = (('passive', {'ballast_units': 2, 'mode': 'off'}),
 def _one_bed(width: float, seed: int, duration: float) -> dict:
     """Pour (or load) the bed of this width and seed; run every condition on it."""
     from sgi_common.condition import TrialCondition
+    from sgi_common.control.trial_controller import threshold_controller
     from sgi_dem.bed import get_bed
     from sgi_dem.scene import SceneConfig
     from sgi_dem.trial import run_trial
@@ -44,7 +45,8 @@ def _one_bed(width: float, seed: int, duration: float) -> dict:
            'bed_wall_s': time.perf_counter() - t_bed, 'bed_from_cache': bed.from_cache,
            'rows': []}
     for name, kwargs in CONDITIONS:
-        res = run_trial(scene, TrialCondition(**kwargs), seed, duration_s=duration, bed=bed)
+        res = run_trial(scene, TrialCondition(**kwargs), seed, threshold_controller,
+                        duration_s=duration, bed=bed)
         out['rows'].append({'condition': name, 'rotation_deg': res.final_rotation_deg,
                             'drift_cm': 100.0 * res.drift_m, 'z_max_cm': 100.0 * res.z_max_m,
                             't0_s': res.t0_s, 'wall_s': res.wall_s})

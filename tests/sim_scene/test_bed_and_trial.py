@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from sgi_common.condition import TrialCondition
+from sgi_common.control.trial_controller import threshold_controller
 from sgi_dem.bed import _lattice_batch, bed_cache_path, get_bed, pour_rng, prepare_bed
 from sgi_dem.scene import SceneConfig
 from sgi_dem.trial import SimTrial, run_trial
@@ -86,7 +87,8 @@ def test_short_trial_trigger_fires_with_the_controller_rule(bed_seed1, cache_roo
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
     scene = small_scene()
     cond = TrialCondition(ballast_units=3, mode='threshold', omega_start_dps=3.0)
-    res = run_trial(scene, cond, 1, duration_s=0.08, sample_rate_hz=500.0)
+    res = run_trial(scene, cond, 1, threshold_controller, duration_s=0.08,
+                    sample_rate_hz=500.0)
     s = res.series
     assert all(np.all(np.isfinite(v)) for v in s.values())
     above = np.flatnonzero(np.abs(np.degrees(s['omega'][1:])) >= 3.0)
@@ -125,7 +127,7 @@ def test_side_wall_scene_runs(cache_root, monkeypatch):
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
     scene = small_scene()
     cond = TrialCondition(ballast_units=0, mode='on', side_wall='right', side_wall_gap_m=0.005)
-    res = run_trial(scene, cond, 3, duration_s=0.05)
+    res = run_trial(scene, cond, 3, threshold_controller, duration_s=0.05)
     assert not res.bed_from_cache
     s = res.series
     assert all(np.all(np.isfinite(v)) for v in s.values())

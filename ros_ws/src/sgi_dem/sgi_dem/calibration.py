@@ -21,19 +21,26 @@ import argparse
 import json
 from pathlib import Path
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sgi_dem.errors import SgiSimError
 from sgi_dem.scene import SceneConfig
 
+if TYPE_CHECKING:
+    from sgi_dem.trial import ControllerFactory
+
 TARGET_ROTATION_DEG = 40.0
 
 
 def evaluate(scene: SceneConfig, c_plate: float, seeds: list[int], duration_s: float,
-             log: Any = None) -> dict[str, Any]:
-    """Mean/std of the passive ballast-2 final rotation at this plate friction."""
+             controller: ControllerFactory, log: Any = None) -> dict[str, Any]:
+    """Mean/std of the passive ballast-2 final rotation at this plate friction.
+
+    controller: the pump controller factory of the trials (see ``sgi_dem.trial.run_trial``;
+    passive here, so it only has to keep the pump off in mode off).
+    """
     from sgi_common.condition import Mode, TrialCondition
 
     from sgi_dem.bed import get_bed
@@ -44,7 +51,7 @@ def evaluate(scene: SceneConfig, c_plate: float, seeds: list[int], duration_s: f
     rots, drifts, depths = [], [], []
     for seed in seeds:
         bed = get_bed(scene, seed, log=log)
-        res = run_trial(sc, cond, seed, duration_s=duration_s, bed=bed, log=log)
+        res = run_trial(sc, cond, seed, controller, duration_s=duration_s, bed=bed, log=log)
         rots.append(res.final_rotation_deg)
         drifts.append(res.drift_m)
         depths.append(res.z_max_m)
@@ -58,6 +65,7 @@ def evaluate(scene: SceneConfig, c_plate: float, seeds: list[int], duration_s: f
 
 
 def calibrate(scene: SceneConfig, seeds: list[int], bracket: tuple[float, float],
+              controller: ControllerFactory,
               duration_s: float = 0.6, tol_deg: float = 3.0, max_evals: int = 6,
               store: Path | None = None, log: Any = None) -> dict[str, Any]:
     """Find c_plate with mean passive ballast-2 rotation = 40 deg (secant inside bracket)."""
@@ -69,7 +77,7 @@ def calibrate(scene: SceneConfig, seeds: list[int], bracket: tuple[float, float]
         for r in done:
             if abs(r['c_plate'] - c) < 1e-9:
                 return r['mean_rotation_deg'] - TARGET_ROTATION_DEG
-        row = evaluate(scene, c, seeds, duration_s, log=log)
+        row = evaluate(scene, c, seeds, duration_s, controller, log=log)
         done.append(row)
         if store is not None:
             store.parent.mkdir(parents=True, exist_ok=True)
@@ -112,8 +120,11 @@ def calibrate_main(argv: list[str] | None = None) -> int:
     parser.add_argument('--max-evals', type=int, default=6)
     parser.add_argument('--out', default='runs/calibration.json')
     args = parser.parse_args(argv)
+    from sgi_common.control.trial_controller import threshold_controller
+
     try:
         result = calibrate(SceneConfig().validate(), args.seeds, tuple(args.bracket),
+                           threshold_controller,
                            duration_s=args.duration, tol_deg=args.tol_deg,
                            max_evals=args.max_evals, store=Path(args.out),
                            log=lambda m: print(m, file=sys.stderr, flush=True))

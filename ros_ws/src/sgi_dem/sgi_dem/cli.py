@@ -107,6 +107,8 @@ def trial_main(argv: list[str] | None = None) -> int:
     parser.add_argument('--threads', type=int, default=None,
                         help='numba threads (default 1; 2 is faster only on idle cores)')
     args = parser.parse_args(argv)
+    from sgi_common.control.trial_controller import threshold_controller
+
     from sgi_dem.engine import EngineError
     from sgi_dem.trial import run_trial, save_result
 
@@ -114,7 +116,8 @@ def trial_main(argv: list[str] | None = None) -> int:
         scene = scene_from_args(args)
         cond = TrialCondition(ballast_units=args.ballast, mode=args.mode,
                               omega_start_dps=args.omega_start_dps, side_wall=args.side_wall)
-        result = run_trial(scene, cond, args.seed, duration_s=args.duration,
+        result = run_trial(scene, cond, args.seed, threshold_controller,
+                           duration_s=args.duration,
                            log=lambda m: print(m, file=sys.stderr, flush=True),
                            threads=args.threads)
         if args.out:
@@ -138,6 +141,8 @@ def campaign_main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from pathlib import Path
 
+    from sgi_common.control.trial_controller import threshold_controller
+
     from sgi_dem.engine import EngineError
     from sgi_dem.trial import run_trial
 
@@ -153,7 +158,8 @@ def campaign_main(argv: list[str] | None = None) -> int:
                 if (cond.label(), seed) in done:
                     continue
                 try:
-                    res = run_trial(scene, cond, seed, duration_s=args.duration)
+                    res = run_trial(scene, cond, seed, threshold_controller,
+                                    duration_s=args.duration)
                 except (SgiSimError, EngineError) as exc:  # one failed trial: log, go on
                     print(f'campaign: {cond.label()} seed {seed}: {exc}', file=sys.stderr)
                     continue

@@ -1,10 +1,12 @@
-"""A simulated SGI trial: prepared bed + intruder + the project's controller rule.
+"""A simulated SGI trial: prepared bed + intruder + a pump controller handed in by the caller.
 
 Two ways in:
 
-- ``run_trial(scene, condition, seed)``: a whole trial (release, 0.6 s of physics, the
-  controller rule of ``sgi_common.control.rule`` fed with the true omega at the IMU rate) ->
-  ``TrialResult`` (time series, t0, final rotation, drift, z_max).
+- ``run_trial(scene, condition, seed, controller)``: a whole trial (release, 0.6 s of
+  physics, the controller fed with the true omega at the IMU rate) -> ``TrialResult`` (time
+  series, t0, final rotation, drift, z_max). ``controller`` is a factory condition ->
+  :class:`PumpController`; the lab's threshold rule is
+  ``sgi_common.control.trial_controller.threshold_controller`` (the DEM knows no rule).
 - ``SimTrial``: the step-wise plant the ROS node drives: ``release()``, ``set_pump(duty)``,
   ``step(dt_out) -> SimState``, ``state()``.
 
@@ -16,10 +18,11 @@ z_max = the largest depth of the centre below its release height (m). Time t = 0
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
 import time
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from sgi_common.condition import SideWall, TrialCondition
@@ -235,24 +238,36 @@ class TrialResult:
                 **self.extra}
 
 
-def _make_rule(condition: TrialCondition, controller: Any) -> Any:
-    from sgi_common.control.config import ControllerConfig
-    from sgi_common.control.rule import ThresholdRule
+class PumpController(Protocol):
+    """Decides the pump during one simulated trial (times in s on the engine's clock).
 
-    if controller is None:
-        controller = ControllerConfig(mode=condition.mode.value,
-                                      omega_start_dps=condition.omega_start_dps,
-                                      duty=condition.duty)
-    if isinstance(controller, ControllerConfig):
-        return ThresholdRule(controller.validate())
-    return controller  # anything with arm/on_sample/on_tick/disarm (a ThresholdRule)
+    The threshold rule behind it lives outside the DEM (see the module docstring); any
+    object with these three methods will do (a scripted duty, a what-if rule).
+    """
+
+    def start(self, release_time_s: float) -> float:
+        """The intruder is released at release_time_s; the pump duty in [0, 1] from now."""
+
+    def sample(self, time_s: float, omega_z_rad_s: float) -> float:
+        """One sample of the intruder's omega_z (rad/s, CCW +) at time_s; the duty from now."""
+
+    def stop(self, time_s: float) -> None:
+        """The trial is over at time_s."""
+
+
+ControllerFactory = Callable[[TrialCondition], PumpController]
 
 
 def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
-              duration_s: float = 0.6, controller: Any = None, sample_rate_hz: float = 500.0,
-              bed: PreparedBed | None = None, use_cache: bool = True,
-              log: Any = None, threads: int | None = None) -> TrialResult:
-    """One simulated trial; the controller rule sees the true omega at sample_rate_hz."""
+              controller: ControllerFactory, duration_s: float = 0.6,
+              sample_rate_hz: float = 500.0, bed: PreparedBed | None = None,
+              use_cache: bool = True, log: Any = None,
+              threads: int | None = None) -> TrialResult:
+    """One simulated trial; ``controller(condition)`` sees the true omega at sample_rate_hz.
+
+    Each sample is the state at a whole engine step; the duty the controller returns for it
+    applies from that instant on. t0 is the first instant (s since release) with a duty > 0.
+    """
     if not math.isfinite(duration_s) or duration_s <= 0.0:
         raise TrialError(f'duration_s = {duration_s!r} not positive')
     if not math.isfinite(sample_rate_hz) or not 1.0 <= sample_rate_hz <= 1e5:
@@ -260,27 +275,22 @@ def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
     wall_start = time.perf_counter()
     trial = SimTrial(scene, condition, seed, bed=bed, use_cache=use_cache, log=log,
                      threads=threads)
-    rule = _make_rule(condition, controller)
+    pump = controller(condition)
     t_release = trial.release()
-    decision = rule.arm(release_time_s=t_release, now_s=t_release)
-    if decision.changed:
-        trial.set_pump(decision.pump_duty)
+    trial.set_pump(pump.start(t_release))
     rows = [trial.state()]
     t0: float | None = 0.0 if trial.pump_duty > 0.0 else None
     n_samples = int(round(duration_s * sample_rate_hz))
     period = 1.0 / sample_rate_hz
-    for k in range(1, n_samples + 1):
+    for _ in range(n_samples):
         st = trial.step(period)
         stamp = st.sim_time_s  # the sample's true instant (whole engine steps)
-        decision = rule.on_sample(stamp, st.omega, seq=k)
-        if decision.trigger is not None and t0 is None:
-            t0 = float(decision.trigger.t0_s)
-        tick = rule.on_tick(stamp)
-        for dec in (decision, tick):
-            if dec.changed:
-                trial.set_pump(dec.pump_duty)
+        duty = pump.sample(stamp, st.omega)
+        if t0 is None and duty > 0.0:
+            t0 = stamp - t_release
+        trial.set_pump(duty)
         rows.append(st)
-    rule.disarm(now_s=trial.sim_time_s)
+    pump.stop(trial.sim_time_s)
     series = {
         't': np.array([r.t_s for r in rows]),
         'x': np.array([r.x for r in rows]),
