@@ -9,6 +9,7 @@ from sgi_release.campaign import (
     load_campaign,
     parse_campaign,
     pending_trials,
+    plan_hash,
     plan_trials,
     save_state,
     summary_path,
@@ -158,3 +159,38 @@ def test_resume_with_another_plan_is_refused(tmp_path):
     save_state(tmp_path, campaign.state)
     with pytest.raises(CampaignStateError, match='new campaign directory'):
         make(tmp_path, FakeRunner(), data={**SMALL, 'repetitions': 5})
+
+
+def test_a_directory_of_a_plan_from_before_walls_had_a_side_resumes():
+    """The plan hash of a campaign file using ``side_wall: true`` is what it was when the
+    side wall was a bool (e7a7... computed by that code): its directory still resumes; the
+    new spelling, left, is the same plan."""
+    legacy = {'name': 'legacy', 'repetitions': 2, 'placement': 'onboard', 'conditions': [
+        {'ballast_units': 2, 'mode': 'off'},
+        {'ballast_units': 1, 'mode': 'threshold', 'omega_start_dps': [60.0, 70.0]},
+        {'ballast_units': 0, 'mode': 'off', 'side_wall': True}]}
+    assert plan_hash(parse_campaign(legacy)) == 'e7a7b7547d1d3e1a'
+    spelled = {**legacy, 'conditions': [*legacy['conditions'][:2],
+                                        {'ballast_units': 0, 'mode': 'off', 'side_wall': 'left'}]}
+    assert plan_hash(parse_campaign(spelled)) == 'e7a7b7547d1d3e1a'
+    right = {**legacy, 'conditions': [*legacy['conditions'][:2],
+                                      {'ballast_units': 0, 'mode': 'off', 'side_wall': 'right'}]}
+    assert plan_hash(parse_campaign(right)) != 'e7a7b7547d1d3e1a'
+    labels = [c.label() for c in parse_campaign(right).conditions]
+    assert labels[-1] == 'b0-off-wall-right'
+
+
+def test_the_campaign_refuses_more_ballast_than_the_rig_carries():
+    with pytest.raises(CampaignConfigError, match='condition 1: ballast_units must be 0..3'):
+        parse_campaign({'conditions': [{'ballast_units': 4, 'mode': 'off'}]})
+
+
+def test_manual_steps_name_the_wall(tmp_path):
+    data = {'name': 'w', 'repetitions': 1, 'conditions': [
+        {'ballast_units': 0, 'mode': 'off', 'side_wall': 'right'},
+        {'ballast_units': 0, 'mode': 'off'}]}
+    campaign, prompts = make(tmp_path, FakeRunner(), data=data)
+    assert campaign.run() is True
+    walls = [p for p in prompts if 'release point' in p]
+    assert walls[0].startswith('Move the release point next to the right side wall')
+    assert walls[1].startswith('Move the release point to the cell centre')

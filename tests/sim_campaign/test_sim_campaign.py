@@ -16,6 +16,7 @@ import subprocess
 
 from fixtures.processes import wait_until
 import pytest
+from sgi_common.condition import SideWall
 from sgi_sim.sim_campaign import SimCampaignError, domain_ids, load_sim_campaign
 
 HERE = Path(__file__).resolve().parent
@@ -210,11 +211,13 @@ sim: {plant: dem, bed_seeds: [5], side_wall: right, side_wall_gap_m: 0.02}
         assert config.min_wait_s == 0.2  # not in the block: the runner's default
         assert (work / 'trial_config.yaml').is_file()
         assert sim['dem.bed_seed'] == 5 and runner_ns.output_dir == work
+    # side_wall: true is the sim block's wall (right here): sim_node and the bag's condition
+    # both name it.
     assert seen == {
-        'b0-off-wall': ('right', 0.02, True, 'b0-off-wall'),
-        'b0-threshold-70-offboard-wall': ('right', 0.02, True,
-                                          'b0-threshold-70-offboard-wall'),
-        'b2-off': ('none', 0.01, False, 'b2-off')}
+        'b0-off-wall-right': ('right', 0.02, SideWall.RIGHT, 'b0-off-wall-right'),
+        'b0-threshold-70-offboard-wall-right': ('right', 0.02, SideWall.RIGHT,
+                                                'b0-threshold-70-offboard-wall-right'),
+        'b2-off': ('none', 0.01, SideWall.NONE, 'b2-off')}
 
 
 def test_a_campaign_without_trial_block_passes_no_trial_config(tmp_path):
@@ -249,9 +252,11 @@ def test_shipped_campaigns_parse_and_use_one_bed_per_repetition():
     assert {c.ballast_units for c in paper.plan.conditions} == {0, 1, 2, 3}
     # The side-wall scene: ballast 0 next to the left wall, passive and 70 deg/s.
     walled = {(c.ballast_units, c.mode, c.omega_start_dps if c.mode != 'off' else None)
-              for c in paper.plan.conditions if c.side_wall}
+              for c in paper.plan.conditions if c.side_wall.present}
     assert walled == {(0, 'off', None), (0, 'threshold', 70.0)}
     assert paper.sim.side_wall == 'left' and 0.0 <= paper.sim.side_wall_gap_m < 0.1
+    assert {c.side_wall for c in paper.plan.conditions if c.side_wall.present} == {
+        SideWall.LEFT}
     assert {c.mode for c in paper.plan.conditions} == {'off', 'threshold', 'on'}
     omegas = {c.omega_start_dps for c in paper.plan.conditions if c.mode == 'threshold'}
     assert min(omegas) < 60.0 and max(omegas) > 80.0

@@ -51,7 +51,7 @@ def test_side_wall_trial_runs_through_the_campaign_with_its_trial_block(tmp_path
     (summary_file,) = (out / 'trials').glob('*.json')
     summary = json.loads(summary_file.read_text())
     assert summary['outcome'] == 'ok', summary
-    assert summary['condition']['side_wall'] is True
+    assert summary['condition']['side_wall'] == 'left'  # the sim block's wall, by name
     assert summary['settle_time_s'] < 0.1, summary  # the runner used the campaign's block
     trial_dir = out / 'bags' / summary_file.stem
     config = yaml.safe_load((trial_dir / 'trial_config.yaml').read_text())

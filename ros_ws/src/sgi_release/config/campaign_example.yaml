@@ -22,6 +22,7 @@ conditions:
   - {ballast_units: 1, mode: threshold, omega_start_dps: 70.0}
   - {ballast_units: 3, mode: 'off'}
   - {ballast_units: 3, mode: threshold, omega_start_dps: 70.0}
-  # External asymmetry: a symmetric intruder released next to a vertical wall.
-  - {ballast_units: 0, mode: 'off', side_wall: true}
-  - {ballast_units: 0, mode: threshold, omega_start_dps: 70.0, side_wall: true}
+  # External asymmetry: a symmetric intruder released next to a vertical wall
+  # (side_wall: left | right; true, as in older files, is the left wall).
+  - {ballast_units: 0, mode: 'off', side_wall: left}
+  - {ballast_units: 0, mode: threshold, omega_start_dps: 70.0, side_wall: left}

@@ -20,11 +20,12 @@ conditions:
   # No ballast: the built-in centre-of-mass shift alone (the paper: ~10 deg clockwise).
   - {ballast_units: 0, mode: 'off'}
   # The side-wall scene (the paper's end of results and supplemental): the ballast-free
-  # intruder released sim.side_wall_gap_m from the sim.side_wall wall of a walled region
-  # (its own beds, same seeds), passive vs the bladder at 70 deg/s; the bladder is mirrored
-  # to the side away from the wall (225 -> 315 deg for a left wall).
-  - {ballast_units: 0, mode: 'off', side_wall: true}
-  - {ballast_units: 0, mode: threshold, omega_start_dps: 70.0, side_wall: true}
+  # intruder released sim.side_wall_gap_m from the left wall of a walled region (its own
+  # beds, same seeds), passive vs the bladder at 70 deg/s; the bladder is mirrored to the
+  # side away from the wall (225 -> 315 deg for a left wall). side_wall: left | right
+  # (true: the sim.side_wall wall).
+  - {ballast_units: 0, mode: 'off', side_wall: left}
+  - {ballast_units: 0, mode: threshold, omega_start_dps: 70.0, side_wall: left}
 sim:
   plant: dem
   bed_seeds: [0, 1, 2]
