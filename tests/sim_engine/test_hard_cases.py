@@ -11,6 +11,7 @@ import math
 from engine_helpers import hex_bed, sphere_mass
 import numpy as np
 import pytest
+from sgi_common.errors import SgiError
 from sgi_dem.engine import (
     ContactParams,
     Engine,
@@ -63,8 +64,10 @@ def test_overlapping_seed_is_refused_at_init():
     r = 2e-3
     grains = GrainSet.at_rest([[0.02, 0.01], [0.02 + 1.2 * r, 0.01]], [r, r],
                               sphere_mass([r, r]))
-    with pytest.raises(InitialOverlapError, match=r'grain 0 at .* and grain 1 at'):
+    with pytest.raises(InitialOverlapError, match=r'grain 0 at .* and grain 1 at') as err:
         Engine(EngineConfig(), grains, Walls(width=0.1))
+    # the engine's root is an SgiError like every package's (and a config error a ValueError)
+    assert isinstance(err.value, SgiError) and isinstance(err.value, ValueError)
 
 
 def test_intruder_overlapping_grains_is_refused():

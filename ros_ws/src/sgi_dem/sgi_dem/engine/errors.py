@@ -6,9 +6,11 @@ guard. `Engine` turns that into one of the subclasses below.
 
 from __future__ import annotations
 
+from sgi_common.errors import SgiError
 
-class EngineError(Exception):
-    """Root of every error the DEM engine raises."""
+
+class EngineError(SgiError):
+    """Root of every error the DEM engine raises (an SgiError like every package's root)."""
 
 
 class EngineConfigError(EngineError, ValueError):
