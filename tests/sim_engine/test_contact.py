@@ -115,6 +115,7 @@ def test_lammps_damped_restitution_matches_1d_integration(wall, v):
     assert abs(e / e_ref - 1) < 0.01, f'e = {e:.4f} vs 1-D integration {e_ref:.4f}'
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('e_target', [0.3, 0.8])
 def test_tsuji_restitution_is_speed_independent_and_the_target(e_target):
     """e is speed-independent and matches the 1-D model; it equals the Tsuji target when

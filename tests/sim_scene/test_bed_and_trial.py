@@ -122,6 +122,7 @@ def test_passive_trial_never_pumps_and_steps_sum_exactly(bed_seed1, cache_root, 
     assert math.isfinite(st.torque) and st.sim_time_s > t_rel
 
 
+@pytest.mark.slow
 def test_side_wall_scene_runs(cache_root, monkeypatch):
     """The intruder released 5 mm from the right wall (walls, not periodic): runs, finite."""
     monkeypatch.setenv('SGI_CACHE_DIR', str(cache_root))
