@@ -13,6 +13,7 @@ import re
 
 from _bridge_rig import TOKEN, BridgeRig, check_stream
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -189,7 +190,7 @@ def test_calibrate_service_and_latched_bias(bridge_rig: BridgeRig):
 
     rig = bridge_rig
     client = rig.spinning.node.create_client(Trigger, 'calibrate_gyro')
-    assert client.wait_for_service(timeout_sec=10)
+    assert client.wait_for_service(timeout_sec=scaled(10))
     response = client.call_async(Trigger.Request())
     assert wait_until(response.done, 15)
     result = response.result()
@@ -216,7 +217,7 @@ def test_pump_command_and_409_in_autonomous_mode(bridge_rig: BridgeRig):
     assert wait_until(lambda: rig.emulator.pump_duty == 0.0, 5)
 
     enable = node.create_client(SetBool, 'autonomous/enable')
-    assert enable.wait_for_service(timeout_sec=10)
+    assert enable.wait_for_service(timeout_sec=scaled(10))
     future = enable.call_async(SetBool.Request(data=True))
     assert wait_until(future.done, 10) and future.result().success, future.result()
     try:
@@ -248,7 +249,7 @@ def test_parameters_rejected_at_run_time_with_reasons(bridge_rig: BridgeRig):
 
     node = bridge_rig.spinning.node
     client = node.create_client(SetParameters, '/bridge_node/set_parameters')
-    assert client.wait_for_service(timeout_sec=10)
+    assert client.wait_for_service(timeout_sec=scaled(10))
 
     def set_param(name: str, value: ParameterValue):
         future = client.call_async(SetParameters.Request(

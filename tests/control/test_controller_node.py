@@ -224,7 +224,7 @@ def test_mode_on_pumps_at_arm_and_sigint_turns_pump_off(launcher, ros_node):
     assert harness.arm().success
     assert wait_until(lambda: harness.snapshot('pump') == [pytest.approx(0.7)], 10)
     proc.popen.send_signal(signal.SIGINT)
-    assert proc.popen.wait(timeout=15) == 0, proc.output()[-2000:]
+    assert proc.popen.wait(timeout=scaled(15)) == 0, proc.output()[-2000:]
     assert wait_until(lambda: harness.snapshot('pump')[-1:] == [0.0], 10), (
         harness.snapshot('pump'))
 

@@ -6,6 +6,7 @@ import math
 import signal
 
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 import pytest
 from sgi_bridge import errors
 from sgi_bridge.emulator import read_truth_file
@@ -59,7 +60,7 @@ def test_release_cli_drives_the_intruder_cli_across_processes(emulator_process):
         0.6 / math.pi * math.asin(70 / (40 * math.pi / 1.2)) * 500, abs=2)
     assert intruder.info().pump_duty == 1.0
     release_proc.popen.send_signal(signal.SIGTERM)
-    assert release_proc.popen.wait(timeout=15) == 0, release_proc.output()
+    assert release_proc.popen.wait(timeout=scaled(15)) == 0, release_proc.output()
 
 
 def test_bad_flag_value_exits_2_with_the_value(launcher):

@@ -6,6 +6,7 @@ import signal
 
 from fixtures.lab_graph import TopicLog
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 import pytest
 from sgi_recording.bag_reader import read_mcap_ros2, read_rosbags
 from sgi_release.summary import read_summary_json
@@ -27,7 +28,7 @@ def test_interrupted_trial_turns_the_pump_off_and_closes_a_readable_bag(lab_grap
     proc.wait_for_output(r'\] wait_at_rest', timeout=60)
     assert wait_until(lambda: any(c.data > 0 for c in commands.snapshot()), timeout=10)
     proc.popen.send_signal(signal.SIGINT)
-    assert proc.popen.wait(timeout=60) == 130, proc.output()[-3000:]
+    assert proc.popen.wait(timeout=scaled(60)) == 130, proc.output()[-3000:]
     summary = read_summary_json(out / 'interrupted.json')
     assert summary['outcome'] == 'failed' and summary['failed_step'] == 'wait_at_rest'
     assert summary['failure'] == 'interrupted by signal 2'
@@ -49,7 +50,7 @@ def test_campaign_with_yes_runs_every_trial_and_resumes_to_nothing(lab_graph, tm
     campaign_dir = tmp_path / 'campaign'
     proc = graph.launcher.ros_run('sgi_release', 'campaign', str(plan), '--dir',
                                   str(campaign_dir), '--yes')
-    assert proc.popen.wait(timeout=150) == 0, proc.output()[-4000:]
+    assert proc.popen.wait(timeout=scaled(150)) == 0, proc.output()[-4000:]
     text = proc.output()
     assert 'Replace the intruder battery' in text  # every trial, battery_swap_every: 1
     assert '[2/2] campaign tiny complete' in text
@@ -68,5 +69,5 @@ def test_campaign_with_yes_runs_every_trial_and_resumes_to_nothing(lab_graph, tm
     # Resumed: nothing is left to do, nothing is run again.
     again = graph.launcher.ros_run('sgi_release', 'campaign', str(plan), '--dir',
                                    str(campaign_dir), '--yes')
-    assert again.popen.wait(timeout=60) == 0
+    assert again.popen.wait(timeout=scaled(60)) == 0
     assert 'next:' not in again.output() and 'complete' in again.output()

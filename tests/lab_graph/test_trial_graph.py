@@ -12,6 +12,7 @@ from pathlib import Path
 
 from fixtures.lab_graph import TopicLog, latched_qos, sensor_qos
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 import pytest
 from sgi_common.cdr import header_stamp_ns
 from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
@@ -35,7 +36,7 @@ def run_trial(graph, tmp_path: Path, placement: str, published: TopicLog):
         '--output-dir', str(out), '--trial-id', f'graph_{placement}',
         '--settle-omega-dps', '5', '--settle-time-s', '0.3', '--timeout-s', '5',
         '--step-timeout-s', '20')  # generous: 2 cores shared with the whole suite
-    code = proc.popen.wait(timeout=90)
+    code = proc.popen.wait(timeout=scaled(90))
     assert code == 0, proc.output()[-4000:]
     summary = read_summary_json(out / f'graph_{placement}.json')
     assert summary['outcome'] == 'ok' and summary['imu_gaps'] == 0

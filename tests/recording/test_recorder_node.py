@@ -9,6 +9,7 @@ import subprocess
 from _compare import assert_same_fields
 from _recorder_helpers import LATCHED, RecorderDriver, imu_sample, sample_index
 from fixtures.processes import executable, wait_until
+from fixtures.timeouts import scaled
 import pytest
 from sgi_recording.bag_reader import mcap_metadata, read_mcap_ros2, read_rosbags
 from std_msgs.msg import String
@@ -58,7 +59,7 @@ def test_start_stop_records_every_message_in_order_with_both_times(launcher, ros
     meta_pub.publish(String(data=json.dumps(condition)))
     n = 1500
     done = driver.publish_imu(n)
-    assert done.wait(60), 'publisher did not finish'
+    assert done.wait(scaled(60)), 'publisher did not finish'
     assert wait_until(lambda: driver.status['messages'] >= n + 1
                       and 'trial_condition' in driver.status['metadata'], 30), driver.status
 
@@ -112,7 +113,7 @@ def test_sigint_while_recording_leaves_a_readable_bag_record_all(launcher, ros_n
     assert reply.success, reply.message
     extra_pub.publish(String(data='found by discovery'))
     done = driver.publish_imu(300)
-    assert done.wait(30)
+    assert done.wait(scaled(30))
     assert wait_until(lambda: driver.status['messages'] >= 301, 20), driver.status
 
     def recorder_diag():
@@ -126,7 +127,7 @@ def test_sigint_while_recording_leaves_a_readable_bag_record_all(launcher, ros_n
     assert wait_until(lambda: recorder_diag() is not None, 10)
     assert recorder_diag()['messages_dropped'] == '0'
     proc.popen.send_signal(signal.SIGINT)
-    proc.popen.wait(timeout=20)
+    proc.popen.wait(timeout=scaled(20))
     bag_dir = Path(reply.message)
     assert (bag_dir / 'metadata.yaml').is_file(), proc.output()
     got = read_rosbags(bag_dir)
@@ -148,14 +149,14 @@ def test_defaults_equal_config_yaml_and_bad_values_are_rejected(launcher, ros_no
     config = Path(get_package_share_directory('sgi_recording')) / 'config' / 'recorder_node.yaml'
     shipped = yaml.safe_load(config.read_text())['recorder_node']['ros__parameters']
     get_client = ros_node.node.create_client(GetParameters, 'recorder_node/get_parameters')
-    assert get_client.wait_for_service(timeout_sec=30)
+    assert get_client.wait_for_service(timeout_sec=scaled(30))
     future = get_client.call_async(GetParameters.Request(names=list(shipped)))
     assert wait_until(future.done, 20)
     declared = [parameter_value_to_python(v) for v in future.result().values]
     assert dict(zip(shipped, declared, strict=True)) == shipped
 
     client = ros_node.node.create_client(SetParameters, 'recorder_node/set_parameters')
-    assert client.wait_for_service(timeout_sec=30)
+    assert client.wait_for_service(timeout_sec=scaled(30))
     for name, value in (('flush_period_s', ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=float('nan'))),
             ('bag_prefix', ParameterValue(type=ParameterType.PARAMETER_STRING,
@@ -198,7 +199,7 @@ def test_sigkill_loses_at_most_about_one_flush_period(launcher, ros_node, tmp_pa
                       and len(driver.published) - driver.status['messages'] <= 250, 35), \
         (driver.status, len(driver.published))
     os.kill(proc.pid, signal.SIGKILL)
-    proc.popen.wait(timeout=10)
+    proc.popen.wait(timeout=scaled(10))
     # Everything published until the kill could have been recorded.
     last_published = driver.published[-1][0]
     driver.stop_publishing()
@@ -244,7 +245,7 @@ def test_use_sim_time_logs_messages_at_clock_time(launcher, ros_node, tmp_path):
     reply = driver.call(driver.start_client)
     assert reply.success, reply.message
     done = driver.publish_imu(200)
-    assert done.wait(30)
+    assert done.wait(scaled(30))
     assert wait_until(lambda: driver.status['messages'] >= 200, 20), driver.status
     reply = driver.call(driver.stop_client)
     assert reply.success, reply.message

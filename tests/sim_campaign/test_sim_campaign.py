@@ -15,6 +15,7 @@ import signal
 import subprocess
 
 from fixtures.processes import wait_until
+from fixtures.timeouts import scaled
 import pytest
 from sgi_common.condition import SideWall
 from sgi_sim.sim_campaign import SimCampaignError, domain_ids, load_sim_campaign
@@ -76,7 +77,7 @@ def test_parallel_campaign_resumes_after_a_kill_without_redoing_or_losing_a_tria
         assert wait_until(lambda: _finished(out) or first.poll() is not None, 240), \
             first_log.read_text()
         first.send_signal(signal.SIGTERM)  # what a kill / Ctrl-C of the lab PC does
-        code = first.wait(timeout=120)
+        code = first.wait(timeout=scaled(120))
     finally:
         _end(first)
     text = first_log.read_text()
@@ -106,7 +107,7 @@ def test_parallel_campaign_resumes_after_a_kill_without_redoing_or_losing_a_tria
     second = _runner(str(TINY), '--output-dir', str(out), '--jobs', '2', '--resume',
                      '--results-md', str(results_md), log=second_log)
     try:
-        code = second.wait(timeout=240)
+        code = second.wait(timeout=scaled(240))
     finally:
         _end(second)
     text = second_log.read_text()
