@@ -83,3 +83,21 @@ def pytest_collection_modifyitems(config, items) -> None:
             item.add_marker(pytest.mark.unit)
     if wrong:
         raise pytest.UsageError('explicit markers contradict the tests:\n  ' + '\n  '.join(wrong))
+    _scale_test_timeouts(config, items)
+
+
+def _scale_test_timeouts(config, items) -> None:
+    """pytest-timeout's per-test limit follows ``SGI_TEST_TIMEOUT_SCALE`` like every deadline."""
+    from fixtures.timeouts import timeout_scale
+    import pytest
+
+    scale = timeout_scale()
+    if scale == 1:
+        return
+    default = config.getoption('timeout', None)
+    for item in items:
+        marker = item.get_closest_marker('timeout')
+        kwargs = dict(marker.kwargs) if marker else {}
+        base = (marker.args[0] if marker and marker.args else kwargs.pop('timeout', default))
+        if base:
+            item.add_marker(pytest.mark.timeout(float(base) * scale, **kwargs), append=False)
