@@ -13,11 +13,11 @@ import pytest
 @pytest.fixture(scope='module')
 def bridge_rig(tmp_path_factory) -> Iterator[BridgeRig]:
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sgi_bridge.emulator import IntruderEmulator, IntruderEmulatorConfig
     from sgi_bridge.emulator.faults import TransportFaults
     from sgi_bridge.motion import ScriptedRotation
     from sgi_bridge.ros_conv import ImuStreamRecorder
+    from sgi_common.ros.qos import QosKind, profile
     from std_msgs.msg import Float32, String
 
     emulator = IntruderEmulator(
@@ -43,8 +43,7 @@ def bridge_rig(tmp_path_factory) -> Iterator[BridgeRig]:
                     rig.diagnostics.append(
                         (level, status.message, {kv.key: kv.value for kv in status.values}))
 
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = profile(QosKind.LATCHED)
     node = spinning.node
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     for topic in ('autonomous/triggered', 'gyro_bias'):

@@ -1,106 +1,88 @@
 """The bridge node's parameters: one table of names, defaults, units and ranges, plus checks.
 
-ROS-free so the checks are unit-testable; ``bridge_node`` turns :data:`PARAMETERS` into
-declarations with ``ParameterDescriptor``s and calls :func:`check_parameter` from its
-on-set callback (bad values are rejected with the reason, never clamped).
-``config/bridge_node.yaml`` must hold exactly the defaults (a test compares them).
+ROS-free so the checks are unit-testable; ``bridge_node`` declares :data:`PARAMETERS` with
+:func:`sgi_common.ros.parameters.declare`, which refuses bad values with the reason (never
+clamped). ``config/bridge_node.yaml`` must hold exactly the defaults (a test compares them).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-import math
 from urllib.parse import urlsplit
 
+from sgi_common.params import ParamSpec, ParamValueError, by_name, check
 
-@dataclass(frozen=True, slots=True)
-class ParamSpec:
-    """One parameter: default (its type is the parameter's type), description with the
-    unit, inclusive range for numbers, and whether it can change after start-up."""
 
-    name: str
-    default: object
-    description: str
-    min_value: float | None = None
-    max_value: float | None = None
-    read_only: bool = False
+def _check_url(url: str) -> str | None:
+    """Why ``url`` is not a board base URL ``http(s)://host[:port]``, or None."""
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError as exc:
+        return f'is not a valid URL ({exc})'
+    if parts.scheme not in ('http', 'https'):
+        return f'scheme must be http or https, not {parts.scheme!r}'
+    if not parts.hostname:
+        return 'has no host'
+    if parts.username is not None or parts.password is not None:
+        return 'must not carry user info (use the token parameter)'
+    if parts.path not in ('', '/') or parts.query or parts.fragment:
+        return 'must have no path, query or fragment'
+    if port == 0:
+        return 'port 0 is not a port'
+    return None
+
+
+def _check_frame_id(frame_id: str) -> str | None:
+    return None if frame_id.strip() else 'must not be empty'
 
 
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('device_url', 'http://127.0.0.1:8080',
               'Base URL of the intruder board, http://host[:port] (no path, no user info)',
-              read_only=True),
+              read_only=True, validator=_check_url),
     ParamSpec('token', '',
               'Bearer token of the board (empty: none). Never logged or published',
               read_only=True),
     ParamSpec('poll_period_s', 0.01,
-              'Pause between /samples polls when the last reply was not full, s '
-              '(0: back to back)', 0.0, 1.0),
-    ParamSpec('request_timeout_s', 0.3, 'Timeout of every HTTP request, s', 0.01, 10.0,
+              'Pause between /samples polls when the last reply was not full (0: back to back)',
+              's', 0.0, 1.0),
+    ParamSpec('request_timeout_s', 0.3, 'Timeout of every HTTP request', 's', 0.01, 10.0,
               read_only=True),
-    ParamSpec('max_samples_per_request', 1024, 'max= of each /samples request, samples',
+    ParamSpec('max_samples_per_request', 1024, 'max= of each /samples request', 'samples',
               1, 1024),
-    ParamSpec('frame_id', 'sgi_imu', 'frame_id of imu/data_raw', read_only=True),
+    ParamSpec('frame_id', 'sgi_imu', 'frame_id of imu/data_raw', read_only=True,
+              validator=_check_frame_id),
     ParamSpec('sync_period_s', 0.1,
-              'Period of the GET /info clock-sync exchanges (also battery/pump state), s',
+              'Period of the GET /info clock-sync exchanges (also battery/pump state)', 's',
               0.02, 5.0),
     ParamSpec('calibration_samples', 256,
-              'Gyro readings averaged by calibrate_gyro (POST /calibrate), samples', 16, 2048),
+              'Gyro readings averaged by calibrate_gyro (POST /calibrate)', 'samples', 16, 2048),
     ParamSpec('autonomous.omega_start_dps', 70.0,
-              'Autonomous mode threshold |gz| that turns the pump on, deg/s', 0.0, 2000.0),
-    ParamSpec('autonomous.duty', 1.0, 'Autonomous mode pump PWM duty, 0..1', 0.0, 1.0),
+              'Autonomous mode threshold |gz| that turns the pump on', 'deg/s', 0.0, 2000.0),
+    ParamSpec('autonomous.duty', 1.0, 'Autonomous mode pump PWM duty', '', 0.0, 1.0),
     ParamSpec('autonomous.latch', True,
               'Autonomous mode: keep the pump on once triggered (false: off below threshold)'),
-    ParamSpec('diagnostics_period_s', 1.0, 'Period of /diagnostics, s', 0.05, 60.0),
+    ParamSpec('diagnostics_period_s', 1.0, 'Period of /diagnostics', 's', 0.05, 60.0),
     ParamSpec('silence_timeout_s', 0.5,
-              'No new sample for this long while the link is up -> diagnostics WARN, s',
+              'No new sample for this long while the link is up -> diagnostics WARN', 's',
               0.05, 60.0),
     ParamSpec('publish_time_reference', True,
               'Also publish imu/time_reference (sensor_msgs/TimeReference) per sample: the '
               'device clock and boot_id:seq of each imu/data_raw stamp'),
 )
-PARAMETERS_BY_NAME = {spec.name: spec for spec in PARAMETERS}
+PARAMETERS_BY_NAME = by_name(PARAMETERS)
 
 
 def check_parameter(name: str, value: object) -> str | None:
-    """Return why ``value`` is not acceptable for ``name``, or None if it is."""
+    """Return why ``value`` is not acceptable for ``name``, or None if it is (or not ours)."""
     spec = PARAMETERS_BY_NAME.get(name)
     if spec is None:
         return None  # not ours (e.g. use_sim_time): rclpy handles it
-    kind = type(spec.default)
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-        return f'{name} must be a {kind.__name__}, got {value!r}'
-    if kind is float and not math.isfinite(value):
-        return f'{name} must be a finite number, got {value!r}'
-    if spec.min_value is not None and value < spec.min_value:
-        return f'{name}={value!r} is below the minimum {spec.min_value}'
-    if spec.max_value is not None and value > spec.max_value:
-        return f'{name}={value!r} is above the maximum {spec.max_value}'
-    if name == 'device_url':
-        return _check_url(value)
-    if name == 'frame_id' and not value.strip():
-        return 'frame_id must not be empty'
-    return None
-
-
-def _check_url(url: str) -> str | None:
     try:
-        parts = urlsplit(url)
-        port = parts.port
-    except ValueError as exc:
-        return f'device_url={url!r} is not a valid URL ({exc})'
-    if parts.scheme not in ('http', 'https'):
-        return f'device_url={url!r}: scheme must be http or https, not {parts.scheme!r}'
-    if not parts.hostname:
-        return f'device_url={url!r} has no host'
-    if parts.username is not None or parts.password is not None:
-        return 'device_url must not carry user info (use the token parameter)'
-    if parts.path not in ('', '/') or parts.query or parts.fragment:
-        return f'device_url={url!r} must have no path, query or fragment'
-    if port == 0:
-        return f'device_url={url!r}: port 0 is not a port'
+        check(spec, value)
+    except ParamValueError as error:
+        return str(error)
     return None
 
 
@@ -131,15 +113,8 @@ class BridgeConfig:
 
     @classmethod
     def from_parameters(cls, values: dict[str, object]) -> BridgeConfig:
-        """Build from ``{parameter name: value}``; raises ValueError with every bad value."""
-        problems = [reason for name, value in values.items()
-                    if (reason := check_parameter(name, value)) is not None]
-        if problems:
-            raise ValueError('; '.join(problems))
-        kwargs = {}
-        for name, value in values.items():
-            if name in PARAMETERS_BY_NAME:
-                spec = PARAMETERS_BY_NAME[name]
-                kwargs[name.replace('.', '_')] = (float(value) if isinstance(spec.default, float)
-                                                  else value)
+        """Build from ``{parameter name: value}`` (other names ignored); a bad value raises
+        :class:`~sgi_common.params.ParamValueError` (a ValueError) naming it."""
+        kwargs = {name.replace('.', '_'): check(PARAMETERS_BY_NAME[name], value)
+                  for name, value in values.items() if name in PARAMETERS_BY_NAME}
         return cls(**kwargs)

@@ -4,7 +4,8 @@ All HTTP runs in :class:`~sgi_bridge.bridge_worker.BridgeWorker` threads; this n
 declares parameters, publishes what the worker delivers (from the worker thread: rclpy
 publishers are thread-safe) and forwards commands. Services wait on the worker's futures in
 a mutually exclusive callback group of a MultiThreadedExecutor, so the executor never
-blocks on HTTP.
+blocks on HTTP. ``main`` is :func:`sgi_common.ros.node_runner.run_node`: on SIGINT/SIGTERM
+the worker stops first (:meth:`BridgeNode.before_shutdown`), then the node is destroyed.
 """
 
 from __future__ import annotations
@@ -13,43 +14,35 @@ from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeoutError
 import functools
 import math
-import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
-import rclpy
 from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
+from sgi_common import topics
 from sgi_common.firmware.mpu6050 import imu_noise_variances
+from sgi_common.ros import diagnostics
+from sgi_common.ros.node_runner import run_node
+from sgi_common.ros.parameters import declare
+from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
 
 from sgi_bridge import errors
-from sgi_bridge.bridge_config import PARAMETERS, BridgeConfig, check_parameter
+from sgi_bridge.bridge_config import PARAMETERS, BridgeConfig
 from sgi_bridge.bridge_worker import BridgeWorker
 from sgi_bridge.ros_conv import (
+    DIAGNOSTIC_NAME,
     ImuMessageBuilder,
     TimeReferenceBuilder,
     battery_message,
-    diagnostics_message,
     json_message,
 )
 from sgi_bridge.telemetry import ImuSample, ImuScale
 
-IMU_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Backlogs are published BURST_CHUNK samples at a time, BURST_PAUSE_S apart (5 k/s: a
 #: Python subscriber on a loaded machine keeps up; 2 s of 1 kHz backlog take 0.4 s).
 BURST_CHUNK = 50
@@ -79,29 +72,20 @@ class BridgeNode(Node):
 
     def __init__(self) -> None:
         super().__init__('bridge_node')
-        # Registered before declaring, so bad start-up values are refused with the reason.
-        self.add_on_set_parameters_callback(self._check_parameters)
-        for spec in PARAMETERS:
-            descriptor = ParameterDescriptor(description=spec.description,
-                                             read_only=spec.read_only)
-            if isinstance(spec.default, float):
-                descriptor.floating_point_range = [FloatingPointRange(
-                    from_value=spec.min_value, to_value=spec.max_value, step=0.0)]
-            elif isinstance(spec.default, int) and not isinstance(spec.default, bool):
-                descriptor.integer_range = [IntegerRange(
-                    from_value=int(spec.min_value), to_value=int(spec.max_value), step=1)]
-            self.declare_parameter(spec.name, spec.default, descriptor)
-        self.config = BridgeConfig.from_parameters(
-            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
+        # Checked at declaration like every later change: a bad start-up value stops the node.
+        self.config = BridgeConfig.from_parameters(declare(self, PARAMETERS))
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', IMU_QOS)
-        self.time_ref_pub = self.create_publisher(TimeReference, 'imu/time_reference', IMU_QOS)
-        self.battery_pub = self.create_publisher(BatteryState, 'battery', STATE_QOS)
-        self.pump_pub = self.create_publisher(Float32, 'pump/duty', STATE_QOS)
-        self.triggered_pub = self.create_publisher(String, 'autonomous/triggered', LATCHED_QOS)
-        self.bias_pub = self.create_publisher(String, 'gyro_bias', LATCHED_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
+        def publisher(msg_type: type, topic: topics.Topic):
+            return self.create_publisher(msg_type, topic.name, topic_profile(topic))
+
+        self.imu_pub = publisher(Imu, topics.IMU)
+        self.time_ref_pub = publisher(TimeReference, topics.IMU_TIME_REFERENCE)
+        self.battery_pub = publisher(BatteryState, topics.BATTERY)
+        self.pump_pub = publisher(Float32, topics.PUMP_DUTY)
+        self.triggered_pub = publisher(String, topics.AUTONOMOUS_TRIGGERED)
+        self.bias_pub = publisher(String, topics.GYRO_BIAS)
+        self.diag_pub = publisher(DiagnosticArray, topics.DIAGNOSTICS)
         self._imu_builder: ImuMessageBuilder | None = None
         self._imu_rate_hz: int | None = None
         self._time_ref_builder = TimeReferenceBuilder(self.config.frame_id)
@@ -112,7 +96,8 @@ class BridgeNode(Node):
                             callback_group=services)
         self.create_service(SetBool, 'autonomous/enable', self._on_autonomous,
                             callback_group=services)
-        self.create_subscription(Float32, 'pump/command', self._on_pump_command, 10)
+        self.create_subscription(Float32, topics.PUMP_COMMAND.name, self._on_pump_command,
+                                 topic_profile(topics.PUMP_COMMAND))
         self._diag_timer = self.create_timer(self.config.diagnostics_period_s,
                                              self._publish_diagnostics)
         self.worker.start()
@@ -121,12 +106,6 @@ class BridgeNode(Node):
             f' -> imu/data_raw, frame {self.config.frame_id}')
 
     # -- parameters ------------------------------------------------------------------------
-    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        reasons = [r for p in params if (r := check_parameter(p.name, p.value)) is not None]
-        if reasons:
-            return SetParametersResult(successful=False, reason='; '.join(reasons))
-        return SetParametersResult(successful=True)
-
     def _apply_parameters(self, params: list[Parameter]) -> None:
         values = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
         self.config = BridgeConfig.from_parameters(values)
@@ -239,31 +218,21 @@ class BridgeNode(Node):
 
     def _publish_diagnostics(self) -> None:
         snap = self.worker.snapshot()
-        self.diag_pub.publish(diagnostics_message(
-            snap.level, snap.message, snap.values, self.get_clock().now().nanoseconds,
-            hardware_id=f'sgi-intruder {snap.values.get("boot_id", "")}'))
+        diagnostics.publish_status(
+            self.diag_pub, self.get_clock().now().nanoseconds, DIAGNOSTIC_NAME, snap.level,
+            snap.message, snap.values,
+            hardware_id=f'sgi-intruder {snap.values.get("boot_id", "")}')
+
+    def before_shutdown(self, _executor: Executor) -> None:
+        """Stop the HTTP worker while the context is up: nothing publishes after this."""
+        self.worker.stop()
 
     def destroy_node(self) -> None:
         self.worker.stop()
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = BridgeNode()
-    except (rclpy.exceptions.InvalidParameterValueException,
-            rclpy.exceptions.InvalidParameterTypeException, ValueError,
-            errors.DeviceError) as exc:
-        print(f'bridge_node: refusing to start: {exc}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    # Three threads: the services wait on HTTP futures while the subscription keeps going.
+    return run_node(BridgeNode, args, name='bridge_node', threads=3,
+                    config_errors=(errors.DeviceError,))
