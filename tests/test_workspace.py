@@ -108,11 +108,12 @@ TEXT_SUFFIXES = ('.py', '.md', '.yaml', '.yml', '.sh', '.xml', '.cfg', '.toml', 
 
 def _text_files() -> list[Path]:
     files = [TOP / 'README.md']
-    for folder in ('ros_ws/src', 'docs', 'bench', 'scripts'):
+    for folder in ('ros_ws/src', 'docs', 'bench', 'scripts', 'tests'):
         files += [path for path in sorted((TOP / folder).rglob('*'))
                   if path.suffix in TEXT_SUFFIXES and path.is_file()
                   and '__pycache__' not in path.parts]
-    return files
+    # This file spells the labels out to test the patterns.
+    return [path for path in files if path != Path(__file__).resolve()]
 
 
 @pytest.mark.unit
