@@ -37,9 +37,9 @@ from ament_index_python.packages import get_package_prefix  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
+from sgi_common.ros.qos import QosKind, profile  # noqa: E402
 from sgi_recording.bag_reader import iter_rosbags  # noqa: E402
 from sgi_recording.bag_recover import recover  # noqa: E402
 from sgi_recording.bag_writer import BagWriter  # noqa: E402
@@ -90,10 +90,9 @@ class Bench:
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
         self.pub = self.node.create_publisher(
-            Imu, 'imu/data_raw', QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            Imu, 'imu/data_raw', profile(QosKind.STREAM))
         self.status: dict = {}
-        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = profile(QosKind.LATCHED)
         self.node.create_subscription(String, 'recorder/status',
                                       lambda m: self.status.update(json.loads(m.data)), latched)
         self.payloads = [imu_bytes(i) for i in range(30_001)]

@@ -33,10 +33,10 @@ from ament_index_python.packages import get_package_prefix  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 from sgi_common.cdr import header_stamp_ns  # noqa: E402
+from sgi_common.ros.qos import QosKind, profile  # noqa: E402
 from sgi_recording.bag_writer import BagWriter  # noqa: E402
 
 NS_PER_S = 1_000_000_000
@@ -72,7 +72,7 @@ def run_mode(node, bag: Path, count: int, args: list[str], rate: float | None) -
             received.append((now, header_stamp_ns(data)))
 
     sub = node.create_subscription(Imu, '/imu/data_raw', on_message,
-                                   QoSProfile(depth=100000), raw=True)
+                                   profile(QosKind.STREAM, depth=100000), raw=True)
     exe = Path(get_package_prefix('sgi_recording')) / 'lib' / 'sgi_recording' / 'bag_play'
     proc = subprocess.run([str(exe), str(bag), '--wait-for-subscribers', '1', *args],
                           capture_output=True, text=True, timeout=600)

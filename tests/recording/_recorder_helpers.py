@@ -9,14 +9,13 @@ import time
 from builtin_interfaces.msg import Time
 from fixtures.processes import wait_until
 from fixtures.timeouts import scaled
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
+from sgi_common.ros.qos import QosKind, profile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-SENSOR = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = profile(QosKind.LATCHED)
+SENSOR = profile(QosKind.STREAM)
 
 
 def imu_sample(i: int) -> Imu:

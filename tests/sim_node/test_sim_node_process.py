@@ -39,9 +39,9 @@ class ControllerStandIn:
 
     def __init__(self, node, pump: bool = True, pump_at_ns: int | None = None) -> None:
         from geometry_msgs.msg import PoseStamped
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu, TimeReference
+        from sgi_common.ros.qos import QosKind, profile
         from std_msgs.msg import Float32, Header
 
         self._Header, self._Float32 = Header, Float32
@@ -55,9 +55,8 @@ class ControllerStandIn:
         self.pump_sent_at_ns = None
         self._pump = pump
         self._pump_at_ns = pump_at_ns
-        sensor = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        sensor = profile(QosKind.STREAM)
+        latched = profile(QosKind.LATCHED)
         self._pump_pub = node.create_publisher(Float32, 'pump/command', 10)
         self._ack_pub = node.create_publisher(Header, 'controller/ack', 100)
         self._entities = [
