@@ -647,8 +647,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (out / BAGS_DIR).is_dir():
         say(f'no trial has finished yet: no report (see {out / FAILED_DIR})')
     elif not ns.no_report:
+        from sgi_analysis.campaign_report import build_report
         from sgi_analysis.errors import AnalysisError
-        from sgi_analysis.report import build_report
 
         try:
             report = build_report(out / BAGS_DIR, out / REPORT_DIR)
