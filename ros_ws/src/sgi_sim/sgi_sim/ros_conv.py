@@ -1,5 +1,6 @@
 """Message building for the simulation node (the only sgi_sim module besides the node that
-imports ROS message packages). Units: SI; stamps are integer ns of sim time."""
+imports ROS message packages). Units: SI; stamps are integer ns of sim time. QoS profiles,
+parameter descriptors and diagnostics come from :mod:`sgi_common.ros`."""
 
 from __future__ import annotations
 
@@ -7,56 +8,15 @@ import json
 import math
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from std_msgs.msg import Float32, String
 
-from sgi_sim.sim_params import ParamSpec
-
 __all__ = ['Clock', 'DiagnosticArray', 'PoseStamped', 'TwistStamped', 'WrenchStamped']
 
 STANDARD_GRAVITY_M_S2 = 9.80665
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def descriptor(name: str, spec: ParamSpec) -> ParameterDescriptor:
-    """ParameterDescriptor from the spec table: description with unit, range, type."""
-    text = spec.description
-    if spec.choices:
-        text += f' (one of: {", ".join(spec.choices)})'
-    desc = ParameterDescriptor(name=name, description=text)
-    default = spec.default
-    if isinstance(default, bool):
-        desc.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, int):
-        desc.type = ParameterType.PARAMETER_INTEGER
-        if spec.bounds is not None:
-            desc.integer_range = [IntegerRange(from_value=int(spec.bounds[0]),
-                                               to_value=int(spec.bounds[1]), step=1)]
-    elif isinstance(default, float):
-        desc.type = ParameterType.PARAMETER_DOUBLE
-        if spec.bounds is not None:
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.bounds[0]), to_value=float(spec.bounds[1]), step=0.0)]
-    elif isinstance(default, list):
-        desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-    else:
-        desc.type = ParameterType.PARAMETER_STRING
-    return desc
 
 
 def time_msg(stamp_ns: int) -> Time:
@@ -159,18 +119,4 @@ def release_msg(stamp_ns: int, device_us: int, source: str) -> TimeReference:
     msg.header.stamp = time_msg(stamp_ns)
     msg.time_ref = time_msg(device_us * 1000)
     msg.source = source
-    return msg
-
-
-def diagnostic_status(name: str, level: int, message: str,
-                      values: dict[str, object]) -> DiagnosticStatus:
-    status = DiagnosticStatus(level=bytes([level]), name=name, message=message,
-                              hardware_id='sgi_sim')
-    status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-    return status
-
-
-def diagnostics_msg(stamp_ns: int, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
-    msg = DiagnosticArray(status=statuses)
-    msg.header.stamp = time_msg(stamp_ns)
     return msg

@@ -14,27 +14,26 @@ physics). Contract: docs/interfaces.md.
 from __future__ import annotations
 
 from dataclasses import replace
-import signal
-import sys
+import os
 import threading
 import time
+from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
+from sgi_common import topics
+from sgi_common.ros import diagnostics, parameters
+from sgi_common.ros.node_runner import run_node
+from sgi_common.ros.qos import QosKind, profile, topic_profile
 from std_msgs.msg import Float32, Header, String
 from std_srvs.srv import SetBool, Trigger
 
 from sgi_sim import ros_conv
 from sgi_sim.imu_model import ImuModel, ImuModelConfig
 from sgi_sim.plant import DemPlant, HoldAfter, ScriptedPlant
-from sgi_sim.runner import Answer, RunnerSettings, SimRunner
+from sgi_sim.runner import Answer, HopLog, RunnerSettings, SimRunner
 from sgi_sim.sim_clock import (
     NS_PER_S,
     ActuationQueue,
@@ -44,11 +43,15 @@ from sgi_sim.sim_clock import (
     StepResult,
 )
 from sgi_sim.sim_errors import SimConfigError
-from sgi_sim.sim_params import PARAMETER_SPECS, check_value, side_wall_of
+from sgi_sim.sim_params import PARAMETERS, RUNTIME_PARAMETERS, side_wall_of
 from sgi_sim.virtual_boards import VirtualIntruderBoard, VirtualReleaseBoard
 
+#: Environment variable: a file to write the lockstep hops' wall times to at shutdown
+#: (:class:`sgi_sim.runner.HopLog`; bench/bench_sim_node.py reads it).
+HOP_LOG_ENV = 'SGI_SIM_HOP_LOG'
 CALIBRATION_WAIT_S = 60.0  # wall seconds a calibrate_gyro or release call may wait
 RELEASE_DIAG_NAME = 'sgi_release: release board'  # the release node's status name
+HARDWARE_ID = 'sgi_sim'
 
 
 class TopicOutputs:
@@ -56,29 +59,28 @@ class TopicOutputs:
 
     def __init__(self, node: Node, params: dict, variances: tuple[float, float],
                  interface: str) -> None:
-        latched = ros_conv.LATCHED_QOS
+        def publisher(msg_type: type, topic: topics.Topic) -> Any:
+            return node.create_publisher(msg_type, topic.name, topic_profile(topic))
+
         self._frame = params['frame_id']
         self._cell_frame = params['cell_frame_id']
         self._variances = variances
         self.imu_scales: tuple[float, float] | None = None  # (gyro LSB/dps, accel LSB/g)
-        self._clock_pub = node.create_publisher(ros_conv.Clock, '/clock', 100)
-        self._pose_pub = node.create_publisher(ros_conv.PoseStamped, 'sim/pose', 100)
-        self._twist_pub = node.create_publisher(ros_conv.TwistStamped, 'sim/twist', 100)
-        self._torque_pub = node.create_publisher(ros_conv.WrenchStamped, 'sim/torque', 100)
-        self._bladder_torque_pub = node.create_publisher(
-            ros_conv.WrenchStamped, 'sim/bladder_torque', 100)
-        self._bladder_radius_pub = node.create_publisher(Float32, 'sim/bladder_radius', 100)
-        self.diagnostics_pub = node.create_publisher(ros_conv.DiagnosticArray, '/diagnostics',
-                                                     10)
+        self._clock_pub = publisher(ros_conv.Clock, topics.CLOCK)
+        self._pose_pub = publisher(ros_conv.PoseStamped, topics.SIM_POSE)
+        self._twist_pub = publisher(ros_conv.TwistStamped, topics.SIM_TWIST)
+        self._torque_pub = publisher(ros_conv.WrenchStamped, topics.SIM_TORQUE)
+        self._bladder_torque_pub = publisher(ros_conv.WrenchStamped, topics.SIM_BLADDER_TORQUE)
+        self._bladder_radius_pub = publisher(Float32, topics.SIM_BLADDER_RADIUS)
+        self.diagnostics_pub = publisher(ros_conv.DiagnosticArray, topics.DIAGNOSTICS)
         if interface == 'topics':
-            self._imu_pub = node.create_publisher(Imu, 'imu/data_raw', ros_conv.SENSOR_QOS)
-            self._time_ref_pub = node.create_publisher(TimeReference, 'imu/time_reference',
-                                                       ros_conv.SENSOR_QOS)
-            self._battery_pub = node.create_publisher(BatteryState, 'battery', 10)
-            self._duty_pub = node.create_publisher(Float32, 'pump/duty', 10)
-            self._triggered_pub = node.create_publisher(String, 'autonomous/triggered', latched)
-            self._bias_pub = node.create_publisher(String, 'gyro_bias', latched)
-            self._release_pub = node.create_publisher(TimeReference, 'release', latched)
+            self._imu_pub = publisher(Imu, topics.IMU)
+            self._time_ref_pub = publisher(TimeReference, topics.IMU_TIME_REFERENCE)
+            self._battery_pub = publisher(BatteryState, topics.BATTERY)
+            self._duty_pub = publisher(Float32, topics.PUMP_DUTY)
+            self._triggered_pub = publisher(String, topics.AUTONOMOUS_TRIGGERED)
+            self._bias_pub = publisher(String, topics.GYRO_BIAS)
+            self._release_pub = publisher(TimeReference, topics.RELEASE)
 
     def clock(self, stamp_ns: int) -> None:
         self._clock_pub.publish(ros_conv.clock_msg(stamp_ns))
@@ -123,16 +125,16 @@ class TopicOutputs:
 
 
 class SimNode(Node):
-    """See the module docstring; parameters: :data:`sgi_sim.sim_params.PARAMETER_SPECS`."""
+    """See the module docstring; parameters: :data:`sgi_sim.sim_params.PARAMETERS`."""
 
     def __init__(self) -> None:
         super().__init__('sim_node')
-        self._params = {}
-        for name, spec in PARAMETER_SPECS.items():
-            value = self.declare_parameter(
-                name, spec.default, ros_conv.descriptor(name, spec)).value
-            self._params[name] = check_value(name, value)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # Declared without ROS's read-only flag: rclpy would refuse a change of a start-only
+        # parameter before looking at its value; the node checks the value first, then says
+        # the parameter is read at start only (_on_parameter_changes).
+        self._params = parameters.declare(
+            self, [replace(spec, read_only=False) for spec in PARAMETERS])
+        parameters.on_set_check(self, PARAMETERS, self._on_parameter_changes)
         p = self._params
         self._interface = p['interface']
         self._dem: DemPlant | None = None
@@ -164,35 +166,41 @@ class SimNode(Node):
                            truth_decimation=p['truth_decimation']),
             ack_publishers=lambda: self.count_publishers(self._ack_topic),
             warn=lambda text: self.get_logger().warning(text))
+        self._hop_log_path = os.environ.get(HOP_LOG_ENV, '')
+        if self._hop_log_path:
+            self.runner.hop_log = HopLog()
         self._stop = threading.Event()
         self.failure: Exception | None = None
 
         services = MutuallyExclusiveCallbackGroup()
-        topics = ReentrantCallbackGroup()
+        reentrant = ReentrantCallbackGroup()
         # pump/command and the lockstep ack share one exclusive group: they run one at a
         # time in wait-set order, so a command sent before its ack is queued before it.
         lockstep = MutuallyExclusiveCallbackGroup()
         if self._interface == 'topics':
             # Created BEFORE the ack subscription: when both are ready, rclpy's executor
             # takes the pump command first (it ranks subscriptions by creation order).
-            self.create_subscription(Float32, 'pump/command', self._on_pump_command, 10,
+            self.create_subscription(Float32, topics.PUMP_COMMAND.name, self._on_pump_command,
+                                     topic_profile(topics.PUMP_COMMAND),
                                      callback_group=lockstep)
-            self.create_subscription(String, 'recorder/status', self._on_recorder_status,
-                                     ros_conv.LATCHED_QOS, callback_group=topics)
+            self.create_subscription(String, topics.RECORDER_STATUS.name,
+                                     self._on_recorder_status,
+                                     topic_profile(topics.RECORDER_STATUS),
+                                     callback_group=reentrant)
             self.create_service(Trigger, 'calibrate_gyro', self._on_calibrate,
                                 callback_group=services)
             self.create_service(SetBool, 'autonomous/enable', self._on_autonomous,
-                                callback_group=topics)
-            self.create_service(Trigger, 'magnet/hold', self._on_hold, callback_group=topics)
+                                callback_group=reentrant)
+            self.create_service(Trigger, 'magnet/hold', self._on_hold, callback_group=reentrant)
             self.create_service(Trigger, 'magnet/release', self._on_release,
-                                callback_group=topics)
+                                callback_group=reentrant)
             self.create_service(Trigger, 'trial/end', self._on_trial_end,
-                                callback_group=topics)
+                                callback_group=reentrant)
             self._http = None
         else:
             self._http = self._start_http()
-        self.create_subscription(Header, self._ack_topic, self._on_ack, 100,
-                                 callback_group=lockstep)
+        self.create_subscription(Header, self._ack_topic, self._on_ack,
+                                 profile(QosKind.HANDSHAKE), callback_group=lockstep)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name='sim-worker', daemon=True)
         self._worker.start()
@@ -246,34 +254,21 @@ class SimNode(Node):
         return boards
 
     # ---- parameters ------------------------------------------------------------------------
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        updates = {}
-        for param in params:
-            spec = PARAMETER_SPECS.get(param.name)
-            if spec is None:
-                return SetParametersResult(successful=False,
-                                           reason=f'unknown parameter {param.name}')
-            # The value first: a bad one is refused for what is wrong with it, even when
-            # the parameter could not change anyway.
-            try:
-                value = check_value(param.name, param.value)
-            except SimConfigError as error:
-                return SetParametersResult(successful=False, reason=str(error))
-            if not spec.runtime and value != self._params.get(param.name):
-                return SetParametersResult(
-                    successful=False, reason=f'{param.name} is read at start only')
-            updates[param.name] = value
-        self._params.update(updates)
+    def _on_parameter_changes(self, changes: dict[str, Any]) -> str | None:
+        """The changes passed their specs' checks: refuse a start-only one, else apply."""
+        for name, value in changes.items():
+            if name not in RUNTIME_PARAMETERS and value != self._params[name]:
+                return f'{name} is read at start only'
+        self._params.update(changes)
         runner = self.runner
-        if 'real_time_factor' in updates:
-            runner.set_settings(real_time_factor=updates['real_time_factor'])
-        if 'lockstep_timeout_s' in updates:
-            runner.gate.timeout_s = updates['lockstep_timeout_s']
-        if any(k.startswith('require_') for k in updates):
-            cfg = runner.interlocks.config
-            runner.interlocks.config = replace(cfg, **{
-                k: v for k, v in updates.items() if k.startswith('require_')})
-        return SetParametersResult(successful=True)
+        if 'real_time_factor' in changes:
+            runner.set_settings(real_time_factor=changes['real_time_factor'])
+        if 'lockstep_timeout_s' in changes:
+            runner.gate.timeout_s = changes['lockstep_timeout_s']
+        interlocks = {k: v for k, v in changes.items() if k.startswith('require_')}
+        if interlocks:
+            runner.interlocks.config = replace(runner.interlocks.config, **interlocks)
+        return None
 
     # ---- callbacks: hand the work to the runner ------------------------------------------
     def _on_ack(self, msg: Header) -> None:
@@ -355,59 +350,52 @@ class SimNode(Node):
                            'late_commands': self._motion.late_commands,
                            'plant_gave_up': self._motion.gave_up})
         level, message = runner.health()
-        statuses = [ros_conv.diagnostic_status('sgi_sim: sim node', level, message, values)]
+        statuses = [diagnostics.diagnostic_status('sgi_sim: sim node', level, message, values,
+                                                  HARDWARE_ID)]
         if self._interface == 'topics':
             # Playing the release node: the same status name and key its users read
             # (the trial runner checks that the release side hears the IMU).
             refusals = runner.refusals()
-            statuses.append(ros_conv.diagnostic_status(
-                RELEASE_DIAG_NAME, 0, 'simulated release board', {
+            statuses.append(diagnostics.diagnostic_status(
+                RELEASE_DIAG_NAME, diagnostics.OK, 'simulated release board', {
                     'magnet_on': runner.release_board.magnet_on,
                     'boot_id': runner.release_board.boot_id,
-                    'would_refuse': '; '.join(str(r) for r in refusals)}))
-        self._outputs.diagnostics_pub.publish(ros_conv.diagnostics_msg(now, statuses))
+                    'would_refuse': '; '.join(str(r) for r in refusals)}, HARDWARE_ID))
+        self._outputs.diagnostics_pub.publish(diagnostics.diagnostic_array(now, statuses))
+
+    def before_shutdown(self, _executor) -> None:
+        """run_node's last words: stop the worker while the context is still up."""
+        self.shutdown()
+
+    def exit_code(self) -> int:
+        """1 if the simulation stopped on an error (logged), else 0."""
+        return 1 if self.failure is not None else 0
+
+    def destroy_node(self) -> None:
+        self.shutdown()  # also after a failed worker shut the context down
+        super().destroy_node()
 
     def shutdown(self) -> None:
+        """Stop the worker (and in http mode the emulated boards); idempotent."""
+        if self._stop.is_set() and not self._worker.is_alive():
+            return
         self._stop.set()
         self.runner.wake()
         self._worker.join(timeout=5.0)
+        if self.runner.hop_log is not None:
+            self.runner.hop_log.write(self._hop_log_path)
         if self._http is not None:
             self._motion.close()  # no more plant steps: the boards must not wait for them
             for board in self._http:
                 board.stop()
 
 
-def main(args=None) -> None:
-    # rclpy's own SIGINT handler shuts the context down under the spinning executor, which
-    # then sometimes raised RCLError (invalid wait set) and exited 1 instead of 0: these
-    # handlers only ask the spin loop to end, and the node stops its worker first.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda _signum, _frame: stop.set())
-    node = None
-    exit_code = 0
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = SimNode()
-        executor.add_node(node)
-        # spin_once returns after handing out work, or after 0.1 s idle to look at ``stop``;
-        # a failed worker shuts the context down, which ends the loop too.
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (SimConfigError, InvalidParameterValueException) as error:
-        # A bad start-up parameter: its name, value and reason, not a traceback.
-        print(f'sim_node: refused parameters: {error}', file=sys.stderr, flush=True)
-        exit_code = 2
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown()
-    if node is not None and node.failure is not None:
-        sys.exit(1)
-    if exit_code:
-        sys.exit(exit_code)
+def main(args: list[str] | None = None) -> int:
+    # Four threads: calibrate_gyro and magnet/release wait (in their own threads) for the
+    # samples the worker takes while the ack keeps arriving.
+    return run_node(SimNode, args, name='sim_node', threads=4,
+                    config_errors=(SimConfigError,))
+
+
+if __name__ == '__main__':
+    main()
