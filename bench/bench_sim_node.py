@@ -1,28 +1,46 @@
-"""How fast sim_node advances sim time in lockstep with the REAL controller_node.
+"""How fast sim_node advances sim time in lockstep with the REAL controller_node, hop by hop.
 
 For each plant (the scripted stand-in; the DEM on the small test bed), starts sim_node
-(lockstep, self-release at 1.05 s) and controller_node (use_sim_time, acking every sample),
-follows /clock from this process and reports wall seconds per simulated second before the
-release (lockstep round trip only) and while the plant computes, plus the sim's counters.
+(lockstep, self-release after ``--hang-s``) and controller_node (use_sim_time, acking every
+sample), follows /clock, imu/data_raw and controller/ack from this process and reports wall
+seconds per simulated second before the release (lockstep round trip only) and while the
+plant computes, plus where the time of one round trip goes while hanging:
+
+- sim -> controller: sim_node published the sample -> this process received it (a
+  subscriber next to the controller's, so it stands for the controller's receive time);
+- controller: this process received the sample -> it received the controller's ack;
+- ack -> sim runner: this process received the ack -> sim_node's runner had it (ack
+  delivery plus sim_node's executor and callback);
+- runner wake: the runner had the ack -> it granted the next sample's turn (the worker
+  thread's wake-up);
+- next sample: the turn -> the next sample published (plant step, IMU model, board,
+  /clock and imu/data_raw publish).
+
+The sim side comes from sim_node's own hop log (``SGI_SIM_HOP_LOG``,
+:class:`sgi_sim.runner.HopLog`); all times are ``time.monotonic``, which is system-wide.
 Writes the `sim_node` section of docs/BENCHMARKS.md.
 
-    python bench/bench_sim_node.py [--hang-s 1.0]
+    python bench/bench_sim_node.py [--hang-s 1.0] [--no-write]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
 TOP = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(TOP / 'bench'))
 SMALL_SCENE = TOP / 'tests' / 'sim_node' / 'small_scene.yaml'
+HOPS = ('sim -> controller', 'controller', 'ack -> sim runner', 'runner wake', 'next sample',
+        'round trip')
 
 
 def _exe(package: str, name: str) -> str:
@@ -39,13 +57,48 @@ def _ros(package: str, name: str, params: dict) -> list[str]:
     return argv
 
 
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    if not ordered:
+        return math.nan
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def hop_times(sim_rows: list[tuple], probe_imu: dict[int, float], probe_ack: dict[int, float],
+              release_ns: int) -> dict[str, list[float]]:
+    """Seconds per hop (see the module docstring) of each hanging sample whose every time is
+    known; ``sim_rows``: the sim's hop log rows (stamp, published, acked, next turn)."""
+    hops: dict[str, list[float]] = {name: [] for name in HOPS}
+    for row, following in zip(sim_rows, sim_rows[1:], strict=False):
+        stamp, published, acked, turn = row
+        if stamp >= release_ns or math.isnan(acked) or math.isnan(turn):
+            continue
+        seen, answered = probe_imu.get(stamp), probe_ack.get(stamp)
+        if seen is None or answered is None:
+            continue
+        for name, value in zip(HOPS, (seen - published, answered - seen, acked - answered,
+                                      turn - acked, following[1] - turn,
+                                      following[1] - published), strict=True):
+            hops[name].append(value)
+    return hops
+
+
 def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> dict:
     import rclpy
     from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+    from sgi_common.ros.qos import QosKind, profile
+    from std_msgs.msg import Header
 
     rclpy.init()
     node = rclpy.create_node('bench_sim_node')
     marks: dict[str, float] = {}
+    probe_imu: dict[int, float] = {}
+    probe_ack: dict[int, float] = {}
     lock = threading.Lock()
     start_sim_s = 1.0
 
@@ -60,9 +113,19 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
             if t >= end_s:
                 marks.setdefault('end', now)
 
+    sensor = profile(QosKind.STREAM)
     node.create_subscription(Clock, '/clock', on_clock, 100)
+    node.create_subscription(
+        Imu, 'imu/data_raw',
+        lambda msg: probe_imu.setdefault(_stamp_ns(msg.header.stamp), time.monotonic()), sensor)
+    node.create_subscription(
+        Header, 'controller/ack',
+        lambda msg: probe_ack.setdefault(_stamp_ns(msg.stamp), time.monotonic()), 100)
+    hop_file = tempfile.NamedTemporaryFile(suffix='.hops', delete=False)  # noqa: SIM115
+    hop_file.close()
     log = open(os.devnull, 'wb')  # noqa: SIM115 - closed below
     procs = []
+    load_before = os.getloadavg()[0]
     try:
         procs.append(subprocess.Popen(_ros('sgi_control', 'controller_node', {
             'use_sim_time': True, 'placement': 'offboard', 'bridge_node': 'sim_node'}),
@@ -70,20 +133,25 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
         params = {'time_mode': 'lockstep', 'lockstep_wait_for_acker': True,
                   'sim_start_time_s': start_sim_s, 'release_at_s': release_s, **sim_params}
         procs.append(subprocess.Popen(_ros('sgi_sim', 'sim_node', params), stdout=log,
-                                      stderr=log))
-        deadline = time.monotonic() + 600
+                                      stderr=log, env={**os.environ,
+                                                       'SGI_SIM_HOP_LOG': hop_file.name}))
+        deadline = time.monotonic() + 1200
         while time.monotonic() < deadline and 'end' not in marks:
             rclpy.spin_once(node, timeout_sec=0.1)
     finally:
         for proc in reversed(procs):
             proc.send_signal(signal.SIGINT)
             try:
-                proc.wait(timeout=10)
+                proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
         log.close()
         node.destroy_node()
         rclpy.shutdown()
+    rows = [(int(stamp), float(published), float(acked), float(turn))
+            for stamp, published, acked, turn in
+            (line.split() for line in Path(hop_file.name).read_text().splitlines())]
+    os.unlink(hop_file.name)
     hang_sim = release_s - marks['first_t']
     move_sim = end_s - release_s
     return {
@@ -91,6 +159,8 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
         'hang_wall_per_sim': (marks['release'] - marks['first']) / hang_sim,
         'move_wall_per_sim': (marks['end'] - marks['release']) / move_sim,
         'move_sim_s': move_sim,
+        'hops': hop_times(rows, probe_imu, probe_ack, round(release_s * 1e9)),
+        'load': (load_before, os.getloadavg()[0]),
     }
 
 
@@ -98,31 +168,48 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--hang-s', type=float, default=1.0,
                     help='sim seconds hanging before the release')
+    ap.add_argument('--scripted-only', action='store_true', help='skip the DEM case')
+    ap.add_argument('--no-write', action='store_true',
+                    help='print only; leave docs/BENCHMARKS.md alone')
     ns = ap.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
     release_s = 1.0 + ns.hang_s
-    rows = [
-        run_case('scripted, 500 Hz', {'plant': 'scripted', 'physics_duration_s': 0.6},
-                 release_s, release_s + 0.6),
-        run_case('DEM small bed (390 grains), 500 Hz',
-                 {'plant': 'dem', 'dem.scene_file': str(SMALL_SCENE),
-                  'physics_duration_s': 0.05}, release_s, release_s + 0.05),
-    ]
+    rows = [run_case('scripted, 500 Hz', {'plant': 'scripted', 'physics_duration_s': 0.6},
+                     release_s, release_s + 0.6)]
+    if not ns.scripted_only:
+        rows.append(run_case('DEM small bed (390 grains), 500 Hz',
+                             {'plant': 'dem', 'dem.scene_file': str(SMALL_SCENE),
+                              'physics_duration_s': 0.05}, release_s, release_s + 0.05))
     lines = ['| plant | wall s per sim s, hanging (lockstep round trip) | wall s per sim s, '
-             'after release | physics simulated |', '|---|---|---|---|']
+             'after release | physics simulated | load avg (1 min) before / after |',
+             '|---|---|---|---|---|']
     for r in rows:
         lines.append(f"| {r['case']} | {r['hang_wall_per_sim']:.2f} | "
-                     f"{r['move_wall_per_sim']:.2f} | {r['move_sim_s']:.2f} s |")
+                     f"{r['move_wall_per_sim']:.2f} | {r['move_sim_s']:.2f} s | "
+                     f"{r['load'][0]:.1f} / {r['load'][1]:.1f} |")
+    hop_lines = ['| plant | hop | samples | p50 ms | p90 ms | p99 ms |',
+                 '|---|---|---|---|---|---|']
+    for r in rows:
+        for name in HOPS:
+            values = r['hops'][name]
+            hop_lines.append(
+                f"| {r['case']} | {name} | {len(values)} | "
+                f'{1e3 * _percentile(values, 0.5):.2f} | {1e3 * _percentile(values, 0.9):.2f} | '
+                f'{1e3 * _percentile(values, 0.99):.2f} |')
     text = ('sim_node in lockstep with the real controller_node (one ack per IMU sample, '
             'separate processes, 2 cores shared). Hanging: the plant is idle, the cost is '
             'the per-sample publish/ack round trip. After release: plant + round trip.\n\n'
-            + '\n'.join(lines) + '\n')
+            + '\n'.join(lines) + '\n\n'
+            'Where one round trip goes while hanging (bench/bench_sim_node.py docstring: '
+            'each hop, measured with time.monotonic across the three processes):\n\n'
+            + '\n'.join(hop_lines) + '\n')
     print(text)
-    from _report import update_section
+    if not ns.no_write:
+        from _report import update_section
 
-    update_section('sim_node', 'Simulation node: lockstep speed', text,
-                   'bench/bench_sim_node.py')
+        update_section('sim_node', 'Simulation node: lockstep speed', text,
+                       'bench/bench_sim_node.py')
     return 0
 
 

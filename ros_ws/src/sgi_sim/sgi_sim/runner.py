@@ -44,7 +44,7 @@ from sgi_sim.virtual_boards import (
 if TYPE_CHECKING:
     from sgi_sim.sim_http import BufferedSimMotion
 
-__all__ = ['STATUS_PERIOD_NS', 'Answer', 'RunnerSettings', 'SimOutputs', 'SimRunner']
+__all__ = ['STATUS_PERIOD_NS', 'Answer', 'HopLog', 'RunnerSettings', 'SimOutputs', 'SimRunner']
 
 STATUS_PERIOD_NS = 100_000_000  # battery and pump/duty every 0.1 s of sim time
 #: Longest wall wait of one turn, s: the runner looks at the stop flag (and the number of ack
@@ -132,6 +132,50 @@ class _Release:
     done: threading.Event | None  # set once the release is queued on the plant
 
 
+class HopLog:
+    """Wall times of each lockstep hop inside the sim, for the benchmark (monotonic s).
+
+    One row per sample: its stamp (sim ns), when it was published (after the IMU message
+    went out), when its ack reached the runner, and when the runner granted the next
+    sample's turn. Clock ``time.monotonic`` is system-wide on Linux, so another process's
+    timestamps of the same messages line up with these.
+    """
+
+    def __init__(self) -> None:
+        self._published: dict[int, float] = {}
+        self._acked: dict[int, float] = {}
+        self._turns: list[float] = []
+        self._order: list[int] = []
+
+    def published(self, stamp_ns: int, wall_s: float) -> None:
+        self._published[stamp_ns] = wall_s
+        self._order.append(stamp_ns)
+
+    def acked(self, stamp_ns: int, wall_s: float) -> None:
+        self._acked.setdefault(stamp_ns, wall_s)
+
+    def turn(self, wall_s: float) -> None:
+        self._turns.append(wall_s)
+
+    def rows(self) -> list[tuple[int, float, float | None, float | None]]:
+        """(stamp_ns, published_s, acked_s or None, next_turn_s or None), in sample order."""
+        # Turn k + 1 is the one granted after sample k was published.
+        turns = self._turns[1:]
+        return [(stamp, self._published[stamp], self._acked.get(stamp),
+                 turns[k] if k < len(turns) else None)
+                for k, stamp in enumerate(self._order)]
+
+    def write(self, path: str) -> None:
+        """The rows as text, one per line: ``stamp_ns published_s acked_s next_turn_s``."""
+        with open(path, 'w', encoding='utf-8') as out:
+            for stamp, published, acked, turn in self.rows():
+                out.write(f'{stamp} {published:.9f} {_or_nan(acked)} {_or_nan(turn)}\n')
+
+
+def _or_nan(value: float | None) -> str:
+    return 'nan' if value is None else f'{value:.9f}'
+
+
 class SimRunner:
     """The sample loop and the lockstep protocol state of the simulated intruder.
 
@@ -171,6 +215,8 @@ class SimRunner:
         self.released_at_ns: int | None = None
         self._wall_anchor: float | None = None
         self._sim_anchor = 0
+        #: Per-hop wall times for the benchmark (None: not recorded).
+        self.hop_log: HopLog | None = None
 
     # ---- state the node reads ------------------------------------------------------------
     @property
@@ -199,6 +245,8 @@ class SimRunner:
     def ack(self, stamp_ns: int) -> None:
         """The controller's decision for the sample stamped ``stamp_ns`` is complete."""
         with self._cv:
+            if self.hop_log is not None:
+                self.hop_log.acked(stamp_ns, self._monotonic())
             self.gate.ack(stamp_ns)
             self._cv.notify_all()
 
@@ -304,6 +352,8 @@ class SimRunner:
                 if block:
                     self._cv.wait(wait_s)
                 return False
+            if self.hop_log is not None:
+                self.hop_log.turn(self._monotonic())
             inbox, self._inbox = self._inbox, []
             if self._auto_release_due():
                 self.release_board.release()
@@ -390,6 +440,8 @@ class SimRunner:
         self.counts['samples'] += 1
         self.outputs.clock(stamp)
         self.outputs.imu(stamp, board.counts, device_us, f'{self.board.boot_id}:{board.seq}')
+        if self.hop_log is not None:
+            self.hop_log.published(stamp, self._monotonic())
         self._board_events(board, stamp)
         if result.index % self.settings.truth_decimation == 0:
             self.outputs.truth(result, stamp)
