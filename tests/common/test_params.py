@@ -98,8 +98,8 @@ def test_markdown_table_rows():
     assert lines[0] == '| name | type | default | unit | range / choices | description |'
     assert lines[2] == ('| `period_s` | double | `0.5` | s | 0.05 <= x <= 60 | '
                         'Period of the status |')
-    assert lines[3] == '| `duty` | double | `1` |  | 0 < x <= 1 | Pump duty |'
+    assert lines[3] == '| `duty` | double | `1.0` |  | 0 < x <= 1 | Pump duty |'
     assert '| off \\| threshold \\| on |' in lines[4]
     assert lines[5].endswith('Board URL (read-only) |')
-    assert '`[0, -0.01]`' in lines[6] and '| m |' in lines[6]
+    assert '`[0.0, -0.01]`' in lines[6] and '| m |' in lines[6]
     assert table.endswith('\n') and len(lines) == 7

@@ -172,6 +172,15 @@ def _wrong_type(kind: type, value: object, item: type | None = None) -> str:
     return f'must be a {wanted} (got type {type(value).__name__})'
 
 
+def _format_default(value: object) -> str:
+    # A float default as written in the YAML files (70.0, not 70): the type shows.
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list):
+        return '[' + ', '.join(_format_default(v) for v in value) + ']'
+    return _format(value)
+
+
 def _check_number(spec: ParamSpec, value: object, kind: type, shown: object) -> int | float:
     """``value`` as ``kind`` if within the bounds, else ParamValueError (``shown``: the value
     as the caller gave it, for the message)."""
@@ -261,7 +270,7 @@ def markdown_table(specs: Iterable[ParamSpec]) -> str:
     lines = ['| name | type | default | unit | range / choices | description |',
              '|---|---|---|---|---|---|']
     for spec in specs:
-        default = _format(spec.default)
+        default = _format_default(spec.default)
         description = spec.description + (' (read-only)' if spec.read_only else '')
         lines.append(f'| `{spec.name}` | {type_name(spec)} | `{_cell(default)}` | '
                      f'{_cell(spec.unit)} | {_cell(spec.range_text())} | '

@@ -35,7 +35,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('require_recording', True,
               'refuse a release while the recorder is not recording'),
     ParamSpec('diagnostics_period_s', 1.0,
-              'period of /diagnostics and of the board health check', 's', 0.05, 60.0),
+              'period of /diagnostics and of the board health check (read at start)', 's',
+              0.05, 60.0),
 )
 PARAMETERS_BY_NAME = by_name(PARAMETERS)
 #: The interlock switches, in the order the start-up line lists them.

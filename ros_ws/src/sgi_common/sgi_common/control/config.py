@@ -167,27 +167,33 @@ def normalize_mode(mode: Any) -> Any:
 
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('mode', 'threshold', "off: pump never on; threshold: the paper's rule; on: pump "
-              'on as soon as armed', choices=MODES, dynamic_typing=True, convert=normalize_mode),
+              'on as soon as armed (the paper\'s "ON" bar); YAML booleans on/off '
+              '(-p mode:=on) are read as on/off', choices=MODES, dynamic_typing=True,
+              convert=normalize_mode),
     ParamSpec('placement', 'onboard', 'onboard: the firmware decides (autonomous mode); '
               'offboard: this node decides and commands pump/command', choices=PLACEMENTS),
     ParamSpec('omega_start_dps', 70.0, 'trigger threshold on |omega_z|', 'deg/s', 0.0,
               OMEGA_START_MAX_DPS, min_exclusive=True, max_exclusive=True),
     ParamSpec('duty', 1.0, 'pump PWM duty while on', '', 0.0, 1.0, min_exclusive=True),
-    ParamSpec('latch', True, 'true: pump stays on until disarm; false: off below threshold'),
+    ParamSpec('latch', True, 'true: pump stays on until disarm; false: off when |omega_z| < '
+              'omega_start_dps - hysteresis_dps, on again at the next trigger (only the first '
+              'is a controller/trigger)'),
     ParamSpec('hysteresis_dps', 0.0, 'how far below omega_start_dps |omega_z| must fall before '
               'the pump goes off again (latch false only); < omega_start_dps', 'deg/s', 0.0,
               OMEGA_START_MAX_DPS, max_exclusive=True),
     ParamSpec('debounce_samples', 1, 'consecutive samples at or above the threshold to '
               'trigger', 'samples', 1, DEBOUNCE_LIMIT),
     ParamSpec('max_inflation_s', 2.0, 'accumulated pump-on time after which the pump goes off '
-              'for the rest of the trial (bladder protection)', 's', 0.0,
+              'for the rest of the trial (bladder protection); applies to mode on too', 's',
+              0.0,
               MAX_INFLATION_LIMIT_S, min_exclusive=True),
-    ParamSpec('imu_silence_timeout_s', 0.1, 'no IMU message for this long while armed -> pump '
-              'off + ERROR diagnostic', 's', 0.0, IMU_SILENCE_LIMIT_S, min_exclusive=True),
+    ParamSpec('imu_silence_timeout_s', 0.1, 'no IMU message (arrival time) for this long while '
+              'armed -> pump off, fault imu_silence latched until disarm, ERROR diagnostic', 's',
+              0.0, IMU_SILENCE_LIMIT_S, min_exclusive=True),
     ParamSpec('bridge_node', 'bridge_node', 'name of the bridge node whose autonomous.* '
               'parameters are set on arm (onboard placement); fixed at start-up',
               validator=_ros_node_name),
-    ParamSpec('arm_timeout_s', 3.0, 'time allowed for the bridge to answer arm/disarm calls',
+    ParamSpec('arm_timeout_s', 3.0, 'time allowed for each bridge call during arm/disarm',
               's', *ARM_TIMEOUT_RANGE_S),
 )
 PARAMETERS_BY_NAME = by_name(PARAMETERS)
