@@ -21,6 +21,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sgi_common import topics
+from sgi_common.records import RecorderStatus
 from sgi_common.ros.diagnostics import publish_status
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.parameters import declare
@@ -243,7 +244,7 @@ class RecorderNode(Node):
         return self._session.status()
 
     def _publish_status(self, force: bool = False) -> None:
-        text = json.dumps(self.status())
+        text = RecorderStatus(**self.status()).to_json()
         if force or text != self._last_status:
             self._last_status = text
             self._status_pub.publish(String(data=text))

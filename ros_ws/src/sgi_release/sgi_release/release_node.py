@@ -25,6 +25,7 @@ from sensor_msgs.msg import Imu, TimeReference
 from sgi_bridge.errors import DeviceError
 from sgi_bridge.firmware_client import ReleaseClient
 from sgi_common import topics
+from sgi_common.records import ReleaseReply
 from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import QosKind, profile, topic_profile
@@ -62,7 +63,7 @@ class ReleaseNode(Node):
         self._errors = 0
         self._refusals = 0
         self._last_refusal = ''
-        self._last_release: dict | None = None
+        self._last_release: ReleaseReply | None = None
         self._magnet_on: bool | None = None
 
         services = MutuallyExclusiveCallbackGroup()
@@ -190,11 +191,10 @@ class ReleaseNode(Node):
         msg.time_ref = Time(sec=reply.t_us // 1_000_000, nanosec=(reply.t_us % 1_000_000) * 1000)
         msg.source = f'sgi-release/{self._boot_id or "unknown"}'
         self._release_pub.publish(msg)
-        self._last_release = {'stamp_ns': stamp_ns, 't_us': reply.t_us,
-                              'boot_id': self._boot_id,
-                              'round_trip_ns': exchange.t_recv_ns - exchange.t_send_ns}
+        self._last_release = ReleaseReply(stamp_ns, reply.t_us, self._boot_id,
+                                          exchange.t_recv_ns - exchange.t_send_ns)
         self.get_logger().info(f'released: {self._last_release}')
-        response.success, response.message = True, json.dumps(self._last_release)
+        response.success, response.message = True, self._last_release.to_json()
         return response
 
     def _on_trial_end(self, _request: Trigger.Request, response: Trigger.Response
