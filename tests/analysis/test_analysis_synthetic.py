@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from sgi_analysis.aggregate import aggregate
 from sgi_analysis.bag_io import load_trial
+from sgi_analysis.campaign_report import build_report
 from sgi_analysis.errors import TrialDataError
 from sgi_analysis.metrics import analyze_trial
-from sgi_analysis.report import build_report
 from sgi_analysis.report import main as report_main
 from sgi_analysis.whatif import main as whatif_main
 from sgi_analysis.whatif import what_if
