@@ -10,8 +10,8 @@ from __future__ import annotations
 import json
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
+from sgi_common.cdr import decode_time_reference, header_stamp_ns
 from std_msgs.msg import String
 
 from sgi_bridge.telemetry import ImuSample, ImuScale
@@ -20,8 +20,6 @@ from sgi_bridge.telemetry import ImuSample, ImuScale
 BATTERY_DESIGN_CAPACITY_AH = 0.6
 BATTERY_LOCATION = 'intruder: EBL 9 V Li-ion, 600 mAh'
 BATTERY_TECHNOLOGY = BatteryState.POWER_SUPPLY_TECHNOLOGY_LION
-_LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
-           'ERROR': DiagnosticStatus.ERROR}
 DIAGNOSTIC_NAME = 'sgi_bridge: intruder link'
 
 
@@ -98,35 +96,6 @@ def json_message(record: dict) -> String:
     return String(data=json.dumps(record, sort_keys=True))
 
 
-def diagnostics_message(level: str, message: str, values: dict[str, str], stamp_ns: int,
-                        hardware_id: str) -> DiagnosticArray:
-    status = DiagnosticStatus(level=_LEVELS[level], name=DIAGNOSTIC_NAME, message=message,
-                              hardware_id=hardware_id)
-    status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-    array = DiagnosticArray(status=[status])
-    array.header.stamp = time_from_ns(stamp_ns)
-    return array
-
-
-def _cdr_stamp_ns(data: bytes) -> int:
-    # CDR: 4-byte encapsulation header, then header.stamp (int32 sec, uint32 nanosec).
-    sec = int.from_bytes(data[4:8], 'little', signed=True)
-    return sec * 1_000_000_000 + int.from_bytes(data[8:12], 'little')
-
-
-def _cdr_time_reference_source(data: bytes) -> str:
-    # After the stamp: frame_id (uint32 length incl. NUL, bytes), pad to 4, time_ref (8),
-    # then source (uint32 length incl. NUL, bytes). Offsets are from the end of the
-    # 4-byte encapsulation header.
-    body = memoryview(data)[4:]
-    n = int.from_bytes(body[8:12], 'little')
-    pos = 12 + n
-    pos += (-pos) % 4
-    pos += 8
-    m = int.from_bytes(body[pos:pos + 4], 'little')
-    return bytes(body[pos + 4:pos + 4 + m - 1]).decode()
-
-
 class ImuStreamRecorder:
     """Subscribe to imu/data_raw and imu/time_reference of a bridge (raw CDR, cheap enough
     for 1 kHz in Python) and record (receive_ns, stamp_ns) and stamp -> (boot_id, seq).
@@ -138,10 +107,10 @@ class ImuStreamRecorder:
         import threading
         import time
 
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sgi_common.ros.qos import QosKind, profile
 
         # Deeper than the bridge's 1000: after an outage the bridge catches up in bursts.
-        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        qos = profile(QosKind.STREAM, depth=10000)
         prefix = namespace.rstrip('/') + '/' if namespace else ''
         self.imu: list[tuple[int, int]] = []
         self.refs: dict[int, tuple[str, int]] = {}
@@ -157,11 +126,12 @@ class ImuStreamRecorder:
                 self.first_imu_raw = bytes(data)
             if keep_raw:
                 self.raw.append(bytes(data))
-            self.imu.append((recv, _cdr_stamp_ns(data)))
+            self.imu.append((recv, header_stamp_ns(data)))
 
         def on_ref(data: bytes) -> None:
-            boot_id, _, seq = _cdr_time_reference_source(data).rpartition(':')
-            self.refs[_cdr_stamp_ns(data)] = (boot_id, int(seq))
+            ref = decode_time_reference(data)
+            boot_id, _, seq = ref.source.rpartition(':')
+            self.refs[ref.stamp_ns] = (boot_id, int(seq))
 
         self.imu_sub = node.create_subscription(Imu, prefix + 'imu/data_raw', on_imu, qos,
                                                 raw=True)
