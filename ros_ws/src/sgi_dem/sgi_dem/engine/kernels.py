@@ -1059,13 +1059,13 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
     """All pairs i < j with distance < r_i + r_j + skin, sorted by (i, j); row starts by i.
 
     One pass over the candidates: each grain's partners go into its own row of a scratch
-    table as they are found (at most the population of its 3 x 3 cells), are sorted there
-    (a fixed, thread-independent order), then the rows are packed.
+    buffer as they are found, sorted there (a fixed, thread-independent order), then the
+    rows are packed. A row holds at most the population of the grain's 3 x 3 cells; the rows
+    lie back to back, so the buffer is the candidate count (never n x the largest row).
     """
     n = pos.shape[0]
     start, members, cid, ncx, ncy = build_cells(pos, cell, width, periodic)
-    # row capacity: the largest 3 x 3 cell population (a bound on any grain's partners)
-    cap = 0
+    pop = np.zeros(ncx * ncy, np.int64)   # population of each cell's 3 x 3 block
     for cy in range(ncy):
         for cx in range(ncx):
             m = 0
@@ -1081,14 +1081,16 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
                         continue
                     c = yy * ncx + xx
                     m += start[c + 1] - start[c]
-            if m > cap:
-                cap = m
-    rows = np.empty((n, max(cap, 1)), np.int64)
+            pop[cy * ncx + cx] = m
+    off = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        off[i + 1] = off[i] + pop[cid[i]]
+    rows = np.empty(max(off[n], 1), np.int64)
     cnt = np.zeros(n + 1, np.int64)
     for i in range(n):
         cx = cid[i] % ncx
         cy = cid[i] // ncx
-        row = rows[i]
+        base = off[i]
         m = 0
         for oy in range(-1, 2):
             yy = cy + oy
@@ -1112,11 +1114,11 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
                     cut = rad[i] + rad[j] + skin
                     if dx * dx + dy * dy < cut * cut:
                         # insertion into the sorted row: ascending partner index
-                        b = m - 1
-                        while b >= 0 and row[b] > j:
-                            row[b + 1] = row[b]
+                        b = base + m - 1
+                        while b >= base and rows[b] > j:
+                            rows[b + 1] = rows[b]
                             b -= 1
-                        row[b + 1] = j
+                        rows[b + 1] = j
                         m += 1
         cnt[i + 1] = m
     for i in range(n):
@@ -1126,9 +1128,10 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
     pj = np.empty(npairs, np.int64)
     for i in range(n):
         a = cnt[i]
+        base = off[i]
         for e in range(cnt[i + 1] - a):
             pi[a + e] = i
-            pj[a + e] = rows[i, e]
+            pj[a + e] = rows[base + e]
     return pi, pj, cnt
 
 
