@@ -123,7 +123,7 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
         lambda msg: probe_ack.setdefault(_stamp_ns(msg.stamp), time.monotonic()), 100)
     hop_file = tempfile.NamedTemporaryFile(suffix='.hops', delete=False)  # noqa: SIM115
     hop_file.close()
-    log = open(os.devnull, 'wb')  # noqa: SIM115 - closed below
+    log = tempfile.TemporaryFile()  # noqa: SIM115 - closed below; shown if a process dies
     procs = []
     load_before = os.getloadavg()[0]
     try:
@@ -138,6 +138,14 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
         deadline = time.monotonic() + 1200
         while time.monotonic() < deadline and 'end' not in marks:
             rclpy.spin_once(node, timeout_sec=0.1)
+            dead = [proc for proc in procs if proc.poll() is not None]
+            if dead:
+                log.seek(0)
+                tail = log.read().decode(errors='replace')[-3000:]
+                raise RuntimeError(f'{label}: {dead[0].args[0]} exited with '
+                                   f'{dead[0].returncode} before sim t = {end_s} s:\n{tail}')
+        if 'end' not in marks:
+            raise RuntimeError(f'{label}: sim t = {end_s} s not reached within the deadline')
     finally:
         for proc in reversed(procs):
             proc.send_signal(signal.SIGINT)
