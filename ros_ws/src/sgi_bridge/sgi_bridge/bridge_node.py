@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from sgi_common import topics
 from sgi_common.firmware.mpu6050 import imu_noise_variances
+from sgi_common.records import DeviceTrigger, GyroBias
 from sgi_common.ros import diagnostics
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.parameters import declare
@@ -39,7 +40,6 @@ from sgi_bridge.ros_conv import (
     ImuMessageBuilder,
     TimeReferenceBuilder,
     battery_message,
-    json_message,
 )
 from sgi_bridge.telemetry import ImuSample, ImuScale
 
@@ -146,12 +146,12 @@ class BridgeNode(Node):
 
     @_quiet_at_shutdown
     def publish_triggered(self, record: dict) -> None:
-        self.triggered_pub.publish(json_message(record))
+        self.triggered_pub.publish(String(data=DeviceTrigger(**record).to_json()))
         self.get_logger().info(f'autonomous mode triggered: {record}')
 
     @_quiet_at_shutdown
     def publish_gyro_bias(self, record: dict) -> None:
-        self.bias_pub.publish(json_message(record))
+        self.bias_pub.publish(String(data=GyroBias(**record).to_json()))
 
     def log(self, level: str, text: str) -> None:
         # One call site per severity: rclpy refuses a severity change at the same call site.

@@ -7,12 +7,9 @@ message object is safe and saves most of the per-sample Python cost at 1 kHz.
 
 from __future__ import annotations
 
-import json
-
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from sgi_common.cdr import decode_time_reference, header_stamp_ns
-from std_msgs.msg import String
 
 from sgi_bridge.telemetry import ImuSample, ImuScale
 
@@ -90,10 +87,6 @@ def battery_message(voltage_v: float, stamp_ns: int, frame_id: str) -> BatterySt
     nan = float('nan')
     msg.temperature = msg.current = msg.charge = msg.capacity = msg.percentage = nan
     return msg
-
-
-def json_message(record: dict) -> String:
-    return String(data=json.dumps(record, sort_keys=True))
 
 
 class ImuStreamRecorder:

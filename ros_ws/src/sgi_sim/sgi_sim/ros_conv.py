@@ -4,7 +4,6 @@ parameter descriptors and diagnostics come from :mod:`sgi_common.ros`."""
 
 from __future__ import annotations
 
-import json
 import math
 
 from builtin_interfaces.msg import Time
@@ -12,7 +11,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
-from std_msgs.msg import Float32, String
+from std_msgs.msg import Float32
 
 __all__ = ['Clock', 'DiagnosticArray', 'PoseStamped', 'TwistStamped', 'WrenchStamped']
 
@@ -88,10 +87,6 @@ def torque_msg(stamp_ns: int, frame_id: str, torque_z_nm: float) -> WrenchStampe
 
 def float_msg(value: float) -> Float32:
     return Float32(data=float(value))
-
-
-def json_msg(record: dict) -> String:
-    return String(data=json.dumps(record, sort_keys=True))
 
 
 def battery_msg(stamp_ns: int, voltage_v: float, frame_id: str) -> BatteryState:

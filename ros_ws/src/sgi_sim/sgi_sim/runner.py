@@ -28,6 +28,7 @@ import threading
 import time
 from typing import TYPE_CHECKING, Protocol
 
+from sgi_common.records import ReleaseReply
 from sgi_release.errors import InterlockRefused
 from sgi_release.interlocks import GyroBiasRecord, ReleaseInterlocks
 
@@ -308,9 +309,8 @@ class SimRunner:
         if not done.wait(wait_s):
             return Answer(False, 'sim not advancing: release pending')
         stamp_ns = self.released_at_ns
-        return Answer(True, json.dumps({'stamp_ns': stamp_ns,
-                                        't_us': stamp_ns // 1000 % T_US_MODULUS,
-                                        'boot_id': self.release_board.boot_id}))
+        return Answer(True, ReleaseReply(stamp_ns, stamp_ns // 1000 % T_US_MODULUS,
+                                         self.release_board.boot_id).to_json())
 
     def _post(self, command: object) -> None:
         with self._cv:

@@ -24,6 +24,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from sgi_common import topics
+from sgi_common.records import DeviceTrigger, GyroBias
 from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import QosKind, profile, topic_profile
@@ -94,14 +95,14 @@ class TopicOutputs:
                                                                device_us, source))
 
     def triggered(self, record: dict | None) -> None:
-        self._triggered_pub.publish(String(data='null') if record is None
-                                    else ros_conv.json_msg(record))
+        self._triggered_pub.publish(String(data='null' if record is None
+                                           else DeviceTrigger(**record).to_json()))
 
     def pump_duty(self, duty: float) -> None:
         self._duty_pub.publish(ros_conv.float_msg(duty))
 
     def gyro_bias(self, record: dict) -> None:
-        self._bias_pub.publish(ros_conv.json_msg(record))
+        self._bias_pub.publish(String(data=GyroBias(**record).to_json()))
 
     def battery(self, stamp_ns: int, voltage_v: float) -> None:
         self._battery_pub.publish(ros_conv.battery_msg(stamp_ns, voltage_v, self._frame))
