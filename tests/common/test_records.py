@@ -5,6 +5,7 @@ import json
 import pytest
 from sgi_common.condition import SideWall, TrialCondition
 from sgi_common.records import (
+    ControllerState,
     ControllerTrigger,
     DeviceTrigger,
     GyroBias,
@@ -27,6 +28,8 @@ def test_round_trips():
         DeviceTrigger(7, 9, 5, 'ab'),
         GyroBias('ab', (1, -2, 3), 42),
         ReleaseReply(100, 7, 'ab', 2000),
+        ControllerState(True, 'threshold', 'offboard', 1.0, 'threshold 70 deg/s duty 1 latch',
+                        {'mode': 'threshold', 'omega_start_dps': 70.0}, None, 0.25, True, None),
     ]
     for record in records:
         assert type(record).from_json(record.to_json()) == record
@@ -51,6 +54,8 @@ def test_the_controller_trigger_keeps_unknown_keys_and_nulls_non_finite_rates():
     (ReleaseReply, '{"t_us": 5}', 'stamp_ns'),
     (ReleaseReply, 'not json', '<text>'),
     (ReleaseReply, 'null', '<text>'),
+    (ControllerState, '{"armed": true, "mode": "off", "placement": "onboard", '
+                      '"pump_duty": 0.0, "condition": "off", "config": []}', 'config'),
 ])
 def test_a_bad_record_names_the_field(cls, text, field):
     with pytest.raises(RecordError, match=f'{cls.NAME}.{field}') as info:

@@ -13,6 +13,7 @@ record                    where                        producer
 :class:`MetadataRecord`   ``trial/metadata``           the trial runner (bag metadata)
 :class:`RecorderStatus`   ``recorder/status``          recorder_node
 :class:`ControllerTrigger` ``controller/trigger``      controller_node
+:class:`ControllerState`  ``controller/state``         controller_node
 :class:`DeviceTrigger`    ``autonomous/triggered``     bridge_node, sim_node
 :class:`GyroBias`         ``gyro_bias``                bridge_node, sim_node
 :class:`ReleaseReply`     ``magnet/release`` reply     release_node, sim_node
@@ -258,6 +259,50 @@ class ControllerTrigger:
                    _take(n, data, 'omega_dps', 'float', None),
                    _take(n, data, 'placement', 'str'), _take(n, data, 'source', 'str'),
                    _take(n, data, 'agrees', 'bool', None), _extra(data, _known(cls)))
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerState:
+    """controller_node's state, republished on every change (docs/interfaces.md).
+
+    ``condition`` is the human-readable condition (``threshold 70 deg/s duty 1 latch``),
+    ``config`` every ControllerConfig field; ``fault`` the rule's (``imu_silence``,
+    ``max_inflation``) or None; ``inflation_spent`` s of pump-on time this trial;
+    ``device_agrees`` the onboard verdict (None before one).
+    """
+
+    NAME: ClassVar[str] = 'controller/state'
+    armed: bool
+    mode: str
+    placement: str
+    pump_duty: float
+    condition: str
+    config: Mapping[str, Any]
+    fault: str | None = None
+    inflation_spent: float = 0.0
+    triggered: bool = False
+    device_agrees: bool | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'config', dict(self.config))
+
+    def to_json(self) -> str:
+        return _dump(self)
+
+    @classmethod
+    def from_json(cls, text: str) -> ControllerState:
+        data = _load(cls.NAME, text)
+        n = cls.NAME
+        config = data.get('config')
+        if not isinstance(config, dict):
+            raise RecordError(n, 'config', config, 'must be an object')
+        return cls(_take(n, data, 'armed', 'bool'), _take(n, data, 'mode', 'str'),
+                   _take(n, data, 'placement', 'str'), _take(n, data, 'pump_duty', 'float'),
+                   _take(n, data, 'condition', 'str'), config,
+                   _take(n, data, 'fault', 'str', None),
+                   _take(n, data, 'inflation_spent', 'float', 0.0),
+                   _take(n, data, 'triggered', 'bool', False),
+                   _take(n, data, 'device_agrees', 'bool', None))
 
 
 @dataclass(frozen=True, slots=True)

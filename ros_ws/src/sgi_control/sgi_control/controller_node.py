@@ -50,7 +50,7 @@ from sgi_common.control.config import (
 )
 from sgi_common.control.errors import ArmRefused, ConfigError
 from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
-from sgi_common.records import DeviceTrigger, RecordError
+from sgi_common.records import ControllerState, DeviceTrigger, RecordError
 from sgi_common.ros import diagnostics, parameters, service
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import topic_profile
@@ -409,18 +409,14 @@ class ControllerNode(Node):
 
     def _publish_state(self) -> None:
         with self._lock:
-            state = {
-                'armed': self._rule.armed,
-                'mode': self._config.mode,
-                'placement': self._armed_placement if self._rule.armed else self._placement,
-                'pump_duty': self._rule.pump_duty,
-                'condition': self._config.condition(),
-                'config': self._config.as_dict(),
-                'fault': self._rule.fault,
-                'inflation_spent': self._rule.inflation_spent,
-                'triggered': self._rule.trigger is not None,
-                'device_agrees': self._onboard.agreement,
-            }
+            state = ControllerState(
+                armed=self._rule.armed, mode=self._config.mode,
+                placement=self._armed_placement if self._rule.armed else self._placement,
+                pump_duty=self._rule.pump_duty, condition=self._config.condition(),
+                config=self._config.as_dict(), fault=self._rule.fault,
+                inflation_spent=self._rule.inflation_spent,
+                triggered=self._rule.trigger is not None,
+                device_agrees=self._onboard.agreement)
         self._state_pub.publish(ros_conv.json_string(state))
 
     def _publish_diagnostics(self) -> None:

@@ -6,11 +6,10 @@ QoS profiles come from :mod:`sgi_common.ros.qos`, descriptors from
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from sgi_common.control.rule import TriggerEvent
-from sgi_common.records import ControllerTrigger
+from sgi_common.records import ControllerState, ControllerTrigger
 from std_msgs.msg import String
 
 
@@ -19,11 +18,9 @@ def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def json_string(record: dict[str, Any] | ControllerTrigger) -> String:
-    """A String of ``record``: a plain dict, or a sgi_common.records record."""
-    if isinstance(record, ControllerTrigger):
-        return String(data=record.to_json())
-    return String(data=json.dumps(record, allow_nan=False))
+def json_string(record: ControllerTrigger | ControllerState) -> String:
+    """A String of a sgi_common.records record (its JSON, no NaN)."""
+    return String(data=record.to_json())
 
 
 def trigger_record(event: TriggerEvent, placement: str, source: str,
