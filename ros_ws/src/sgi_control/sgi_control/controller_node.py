@@ -52,6 +52,7 @@ from sgi_common.control.errors import ArmRefused, ConfigError
 from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
 from sgi_common.records import ControllerState, DeviceTrigger, RecordError
 from sgi_common.ros import diagnostics, parameters, service
+from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import Float32, Header, String
@@ -107,8 +108,9 @@ class ControllerNode(Node):
         # pump/command, if any) echo the sample's stamp, so the sim takes the next sample.
         self._ack_pub = self.create_publisher(Header, topics.CONTROLLER_ACK.name,
                                               topic_profile(topics.CONTROLLER_ACK))
-        self.create_subscription(Imu, topics.IMU.name, self._on_imu, topic_profile(topics.IMU),
-                                 callback_group=self._io_group)
+        # Draining: the bridge's bursts are taken in one callback (see sgi_common.ros.draining).
+        create_draining_subscription(self, Imu, topics.IMU.name, self._on_imu,
+                                     topic_profile(topics.IMU), callback_group=self._io_group)
         self.create_subscription(TimeReference, topics.RELEASE.name, self._on_release,
                                  topic_profile(topics.RELEASE), callback_group=self._io_group)
         self.create_subscription(String, topics.AUTONOMOUS_TRIGGERED.name,

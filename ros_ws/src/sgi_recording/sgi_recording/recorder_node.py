@@ -23,6 +23,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sgi_common import topics
 from sgi_common.records import RecorderStatus
 from sgi_common.ros.diagnostics import publish_status
+from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.parameters import declare
 from sgi_common.ros.qos import topic_profile
@@ -167,8 +168,10 @@ class RecorderNode(Node):
         def callback(data: bytes, info: dict, topic: str = name) -> None:
             self._on_message(topic, data, info)
 
-        self._recorded_subs[name] = self.create_subscription(
-            msg_type, name, callback, qos, raw=True)
+        # Draining: a burst is taken in one callback, a quarter of the executor's cost per
+        # message (sgi_common.ros.draining), which is what keeps a 1 kHz recorder up on 2 cores.
+        self._recorded_subs[name] = create_draining_subscription(
+            self, msg_type, name, callback, qos, raw=True, with_info=True)
         self.get_logger().info(
             f'recording {name} [{type_name}]{" (latched)" if latched else ""}')
 

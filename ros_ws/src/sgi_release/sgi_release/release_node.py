@@ -27,6 +27,7 @@ from sgi_bridge.firmware_client import ReleaseClient
 from sgi_common import topics
 from sgi_common.records import ReleaseReply
 from sgi_common.ros import diagnostics, parameters
+from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import QosKind, profile, topic_profile
 from std_msgs.msg import String
@@ -73,8 +74,8 @@ class ReleaseNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
                                                topic_profile(topics.DIAGNOSTICS))
         # Only liveness matters here: best effort, shallow, never slows the bridge.
-        self.create_subscription(Imu, topics.IMU.name, self._on_imu, profile(QosKind.LIVENESS),
-                                 callback_group=inputs, raw=True)
+        create_draining_subscription(self, Imu, topics.IMU.name, self._on_imu,
+                                     profile(QosKind.LIVENESS), callback_group=inputs, raw=True)
         self.create_subscription(String, topics.GYRO_BIAS.name, self._on_gyro_bias,
                                  topic_profile(topics.GYRO_BIAS), callback_group=inputs)
         self.create_subscription(String, topics.RECORDER_STATUS.name, self._on_recorder_status,

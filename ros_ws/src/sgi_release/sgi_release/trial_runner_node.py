@@ -33,6 +33,7 @@ from sgi_common.records import (
     RecorderStatus,
     TrialEvent,
 )
+from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -99,8 +100,9 @@ class TrialRunnerNode(Node):
 
         def subscribe(msg_type: type, topic: topics.Topic, callback: Callable,
                       depth: int | None = None, raw: bool = False) -> None:
-            self.create_subscription(msg_type, topic.name, callback,
-                                     topic_profile(topic, depth), raw=raw)
+            # Draining: a burst of IMU samples is taken in one callback (sgi_common.ros.draining).
+            create_draining_subscription(self, msg_type, topic.name, callback,
+                                         topic_profile(topic, depth), raw=raw)
 
         # Raw: the two fields are read from the CDR bytes (see imu_stamp_and_omega_z).
         subscribe(Imu, topics.IMU, self._on_imu, IMU_SUB_DEPTH, raw=True)

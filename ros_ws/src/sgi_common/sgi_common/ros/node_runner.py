@@ -12,7 +12,11 @@ What it does, in order:
    ``<name>: refusing to start: <reason>``, no traceback.
 3. Spins with ``spin_once`` in a loop that looks at the stop flag at least every
    :data:`SPIN_PERIOD_S`, on a single-threaded executor (``threads=1``) or a
-   MultiThreadedExecutor.
+   MultiThreadedExecutor. ``spin_once`` is called WITHOUT a timeout: with one, rclpy builds
+   and destroys a timeout timer for every wait, about a fifth more CPU per message, which a
+   recorder at 1 kHz on a loaded machine cannot afford. Instead a small thread triggers a
+   guard condition of the node every :data:`SPIN_PERIOD_S`, so that ``spin_once`` returns,
+   Python runs the pending signal handler and the loop sees the stop flag.
 4. On the way out, with the context still up: the node's ``before_shutdown(executor)``
    (e.g. pump off, acknowledged), then ``destroy_node``, executor shutdown and
    ``rclpy.try_shutdown`` - always, in ``finally``.
@@ -79,6 +83,15 @@ def _exit_code(node: Node | None) -> int:
     return int(exit_code()) if exit_code is not None else 0
 
 
+def _no_op() -> None:
+    """The waker's guard-condition callback: its only job is to make spin_once return."""
+
+
+def _wake_periodically(waker: Any, stop: threading.Event) -> None:
+    while not stop.wait(SPIN_PERIOD_S):
+        waker.trigger()
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *,
              name: str | None = None, threads: int = 1,
              config_errors: tuple[type[BaseException], ...] = (),
@@ -125,6 +138,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *,
     executor: Executor = (SingleThreadedExecutor() if threads == 1
                           else MultiThreadedExecutor(num_threads=threads))
     node: Node | None = None
+    waker_stop = threading.Event()
+    waker_thread: threading.Thread | None = None
     code = 0
     try:
         try:
@@ -138,11 +153,16 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *,
             handle_stop(node, state['pending'])
         executor.add_node(node)
         is_done = getattr(node, 'is_done', None)
-        # spin_once returns after each callback (or hand-off) or after SPIN_PERIOD_S idle.
+        waker = node.create_guard_condition(_no_op)
+        waker_thread = threading.Thread(target=_wake_periodically, args=(waker, waker_stop),
+                                        name='run_node waker', daemon=True)
+        waker_thread.start()
+        # spin_once returns after each callback (or hand-off), at the latest when the waker
+        # fires (every SPIN_PERIOD_S).
         while not stop.is_set() and rclpy.ok():
             if is_done is not None and is_done():
                 break
-            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+            executor.spin_once()
         code = EXIT_INTERRUPTED if state['forced'] else _exit_code(node)
     except ExternalShutdownException:
         # Something shut the context down (e.g. a failed worker): the node says how it ended.
@@ -150,6 +170,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *,
     except KeyboardInterrupt:
         code = EXIT_INTERRUPTED
     finally:
+        waker_stop.set()
+        if waker_thread is not None:
+            waker_thread.join()
         if node is not None:
             hook = getattr(node, 'before_shutdown', None)
             if hook is not None and rclpy.ok():
