@@ -281,6 +281,30 @@ def test_onboard_arm_is_refused_with_the_reason_when_the_firmware_cannot_do_it(
     assert not any(s['armed'] for s in harness.snapshot('states'))
 
 
+def test_a_release_message_after_the_crossing_samples_still_gives_t0(launcher, ros_node):
+    """The release and the IMU come from two processes: the samples of the fall can reach the
+    controller before the release message. The pump goes on at the crossing sample anyway, and
+    the one trigger record waits for the release, which gives its t0."""
+    start_controller(launcher)
+    harness = ControllerHarness(ros_node)
+    harness.wait_connected()
+    armed = harness.arm()
+    assert armed.success, armed.message
+    release_ns = harness.now_ns()
+    stamps = [release_ns + (k + 1) * PERIOD_NS for k in range(CROSSING_INDEX + 10)]
+    for k, stamp in enumerate(stamps):
+        harness.publish_imu(stamp, math.radians(2.0 * k + 1.0))
+    assert wait_until(lambda: harness.snapshot('pump') == [1.0], 10), harness.snapshot('pump')
+    assert harness.snapshot('triggers') == []  # no record without the release instant
+    harness.publish_release(release_ns)
+    assert wait_until(lambda: harness.snapshot('triggers'), 10), 'no controller/trigger'
+    triggers = harness.snapshot('triggers')
+    assert len(triggers) == 1
+    assert abs(triggers[0]['stamp_ns'] - stamps[CROSSING_INDEX]) < 1000
+    assert triggers[0]['t0_s'] == pytest.approx((stamps[CROSSING_INDEX] - release_ns) * 1e-9,
+                                                abs=1e-6)
+
+
 def test_sim_time_drives_t0_and_the_silence_timeout(launcher, ros_node):
     """With use_sim_time the node's clock is /clock: t0 and the silence timeout follow it."""
     from rosgraph_msgs.msg import Clock

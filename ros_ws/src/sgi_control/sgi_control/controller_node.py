@@ -91,6 +91,8 @@ class ControllerNode(Node):
         self._armed_placement = self._placement
         self._arm_time_s: float | None = None
         self._release_stamp_s: float | None = None
+        # Offboard: a trigger seen before the release message, its record not yet published.
+        self._trigger_awaiting_release: TriggerEvent | None = None
         self._onboard = OnboardAgreement()
         self._fault_message = ''
         self._log_once: set[str] = set()
@@ -108,7 +110,10 @@ class ControllerNode(Node):
         # pump/command, if any) echo the sample's stamp, so the sim takes the next sample.
         self._ack_pub = self.create_publisher(Header, topics.CONTROLLER_ACK.name,
                                               topic_profile(topics.CONTROLLER_ACK))
-        # Draining: the bridge's bursts are taken in one callback (see sgi_common.ros.draining).
+        # Draining (sgi_common.ros.draining): a burst of samples is taken in one callback, or
+        # the controller falls behind on a loaded 2-core machine. A release message queued
+        # behind a burst then reaches the rule after those samples: the rule does not need it
+        # to trigger, and the trigger record waits for it (_on_rule_trigger).
         create_draining_subscription(self, Imu, topics.IMU.name, self._on_imu,
                                      topic_profile(topics.IMU), callback_group=self._io_group)
         self.create_subscription(TimeReference, topics.RELEASE.name, self._on_release,
@@ -187,6 +192,8 @@ class ControllerNode(Node):
                 self._release_stamp_s = stamp_s
                 self._rule.set_release_time(stamp_s)
                 self.get_logger().info(f'release at {stamp_s:.6f} s (trial t = 0)')
+                if self._trigger_awaiting_release is not None and self._rule.trigger:
+                    self._publish_trigger_record(self._rule.trigger)
 
     def _on_device_triggered(self, msg: String) -> None:
         if msg.data.strip() == 'null':
@@ -249,9 +256,25 @@ class ControllerNode(Node):
         self.get_logger().info(
             f'rule triggered: |omega| {abs(event.omega_dps):.1f} deg/s >= '
             f'{self._config.omega_start_dps:g} at stamp {event.stamp_s:.6f} s, t0 {event.t0_s}')
-        if self._armed_placement == 'offboard':
-            self._trigger_pub.publish(ros_conv.json_string(
-                ros_conv.trigger_record(event, 'offboard', 'controller', None)))
+        if self._armed_placement != 'offboard':
+            return
+        if event.t0_s is None:
+            # The IMU samples after the release can arrive before the release message (two
+            # publishers, two DDS writers): the pump has been commanded already; the record
+            # waits for the release stamp, which gives its t0 (or for the disarm).
+            self._trigger_awaiting_release = event
+            return
+        self._publish_trigger_record(event)
+
+    def _publish_trigger_record(self, event: TriggerEvent) -> None:
+        self._trigger_awaiting_release = None
+        self._trigger_pub.publish(ros_conv.json_string(
+            ros_conv.trigger_record(event, 'offboard', 'controller', None)))
+
+    def _flush_trigger_record(self) -> None:
+        """Publish a trigger record still waiting for the release (its t0 stays unknown)."""
+        if self._trigger_awaiting_release is not None:
+            self._publish_trigger_record(self._rule.trigger or self._trigger_awaiting_release)
 
     def _check_device_agreement(self, now_s: float) -> None:
         """Onboard: publish the device's trigger once our own evaluation can judge it."""
@@ -330,6 +353,7 @@ class ControllerNode(Node):
                 now_s = max(now_s, last_imu_stamp_ns * 1e-9)
             self._arm_time_s = now_s
             self._release_stamp_s = None
+            self._trigger_awaiting_release = None
             self._onboard.reset()
             self._fault_message = ''
             self._armed_placement = placement
@@ -373,6 +397,7 @@ class ControllerNode(Node):
             placement = self._armed_placement
             mode = self._config.mode
             decision = self._rule.disarm(self._now_s())
+            self._flush_trigger_record()
         ok, message = True, 'disarmed' if was_armed else 'was not armed'
         # Always command off, even if the rule thought it was off: disarm is the safe state.
         if placement == 'onboard' and was_armed and mode == 'threshold':
@@ -458,6 +483,7 @@ class ControllerNode(Node):
         with self._lock:
             onboard_armed = self._rule.armed and self._armed_placement == 'onboard'
             self._rule.disarm()
+            self._flush_trigger_record()
         self._publish_pump(0.0)
         if onboard_armed and self._enable_client.service_is_ready():
             future = self._enable_client.call_async(SetBool.Request(data=False))
