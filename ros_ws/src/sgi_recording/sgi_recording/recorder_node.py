@@ -168,7 +168,7 @@ class RecorderNode(Node):
         def callback(data: bytes, info: dict, topic: str = name) -> None:
             self._on_message(topic, data, info)
 
-        # Draining: a burst is taken in one callback, a quarter of the executor's cost per
+        # Draining: a burst is taken in one callback, a quarter to a third of the cost per
         # message (sgi_common.ros.draining), which is what keeps a 1 kHz recorder up on 2 cores.
         self._recorded_subs[name] = create_draining_subscription(
             self, msg_type, name, callback, qos, raw=True, with_info=True)

@@ -6,7 +6,7 @@ that listens to the 500 Hz IMU spends a third of a core on the executor alone, a
 of five such nodes on two cores falls behind (the recorder first: its bag then misses the end
 of the trial). The bridge publishes each HTTP poll's samples as a burst, so when the executor
 hands over the first message of a burst, the rest are already queued: taking them in the same
-callback costs about a quarter as much per message (``bench/bench_draining.py``).
+callback costs a quarter to a third as much per message (``bench/bench_draining.py``).
 
 Messages are delivered in order, to the same callback, with the same arguments as a plain
 subscription; at most ``max_batch`` extra messages per callback, so that a flood on one
