@@ -19,6 +19,10 @@ GYRO_BIAS_DPS = (0.4, -0.3, 0.6)  # the sim's default sensor bias
 LSB_PER_DPS = 65.5
 
 
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def test_calibration_autonomous_interlocks_parameters(launcher, ros_node, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu
@@ -51,10 +55,17 @@ def test_calibration_autonomous_interlocks_parameters(launcher, ros_node, tmp_pa
     for got, dps in zip(bias, GYRO_BIAS_DPS, strict=True):
         assert abs(got - dps * LSB_PER_DPS) <= 3
     assert wait_until(lambda: bias_log.snapshot(), timeout=10)
-    assert json.loads(bias_log.snapshot()[-1].data)['bias_counts'] == bias
-    count = len(imu.snapshot())
-    assert wait_until(lambda: len(imu.snapshot()) > count + 100, timeout=30)
-    after = [m.angular_velocity.z for m in imu.snapshot()[count + 5:]]
+    record = json.loads(bias_log.snapshot()[-1].data)
+    assert record['bias_counts'] == bias
+
+    # Samples are picked by their stamp, not by arrival: under load the samples taken before
+    # the calibration ended can still be in flight when its record arrives.
+    def corrected() -> list[float]:
+        return [m.angular_velocity.z for m in imu.snapshot()
+                if _stamp_ns(m) > record['stamp_ns']]
+
+    assert wait_until(lambda: len(corrected()) >= 100, timeout=30)
+    after = corrected()
     assert abs(math.degrees(sum(after) / len(after))) < 0.1  # bias removed
 
     # Parameters through the real parameter service: bad values and read-only ones refused.
