@@ -11,7 +11,8 @@ command: one command per sample. The bench
 sends one sample, waits for its command (ping-pong), and times publish -> receive with
 ``time.perf_counter_ns``. Writes the ``controller`` section of docs/BENCHMARKS.md.
 
-Run (from the repository root): ``source scripts/env.sh && python bench/bench_controller.py [--samples N]``
+Run from the repository root:
+``source scripts/env.sh && python bench/bench_controller.py [--samples N]``
 """
 
 from __future__ import annotations
