@@ -50,7 +50,8 @@ def _load(record: str, text: object) -> dict[str, Any]:
         raise RecordError(record, '<text>', text, 'must be a JSON string')
     try:
         data = json.loads(text)
-    except ValueError as exc:
+    except (ValueError, RecursionError) as exc:
+        # RecursionError: nesting deeper than the interpreter's stack (a hostile sender).
         raise RecordError(record, '<text>', text, f'not JSON: {exc}') from exc
     if not isinstance(data, dict):
         raise RecordError(record, '<text>', data, 'must be a JSON object')
@@ -193,7 +194,15 @@ def condition_from_record(values: Mapping[str, Any]) -> TrialCondition:
 @dataclass(frozen=True, slots=True)
 class RecorderStatus:
     """recorder_node's state: recording into ``bag``, ``messages`` written there so far,
-    ``dropped`` in total, the metadata record names already in the open bag."""
+    ``dropped`` in total, the metadata record names already in the open bag.
+
+    ``state``: ``idle``, ``recording`` or ``failed`` (the writer died or a write failed:
+    ``failure`` says why; the bag misses messages); None from a sender that predates it.
+    ``received``: messages received for the open bag (written + queued + dropped), None if
+    the sender does not count them. A trial's bag is complete only if the recorder never
+    reported ``failed``, ``dropped`` did not grow while it was open, and ``messages``
+    reached ``received``.
+    """
 
     NAME: ClassVar[str] = 'recorder/status'
     recording: bool
@@ -201,6 +210,9 @@ class RecorderStatus:
     messages: int = 0
     dropped: int = 0
     metadata: tuple[str, ...] = ()
+    state: str | None = None
+    received: int | None = None
+    failure: str | None = None
 
     def to_json(self) -> str:
         return _dump(self)
@@ -211,7 +223,9 @@ class RecorderStatus:
         n = cls.NAME
         return cls(_take(n, data, 'recording', 'bool'), _take(n, data, 'bag', 'str', None),
                    _take(n, data, 'messages', 'int', 0), _take(n, data, 'dropped', 'int', 0),
-                   _take(n, data, 'metadata', 'strs', ()))
+                   _take(n, data, 'metadata', 'strs', ()), _take(n, data, 'state', 'str', None),
+                   _take(n, data, 'received', 'int', None),
+                   _take(n, data, 'failure', 'str', None))
 
 
 def _finite_or_none(value: float | None) -> float | None:
