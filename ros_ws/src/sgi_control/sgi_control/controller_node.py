@@ -236,6 +236,9 @@ class ControllerNode(Node):
                 'pump off for the rest of the trial')
             self.get_logger().error(self._fault_message)
             self._publish_diagnostics()
+            # Also when the pump was off already (no duty change): the trial runner reads
+            # the fault from controller/state and marks the trial invalid.
+            self._publish_state()
         elif decision.reason == 'max_inflation':
             self.get_logger().warning(
                 f'pump on for {self._config.max_inflation_s:g} s in total: off for the rest '
