@@ -9,6 +9,7 @@ controller_node:
     hysteresis_dps: 0.0          # deg/s, latch false only
     debounce_samples: 1          # consecutive samples at or above the threshold
     max_inflation_s: 2.0         # s of pump-on time, then off for the trial
-    imu_silence_timeout_s: 0.1   # s without IMU while armed -> pump off + ERROR
+    imu_silence_timeout_s: 0.5   # s without IMU while armed -> pump off + ERROR (> the
+                                 # bridge's request_timeout_s + poll_period_s)
     bridge_node: bridge_node     # node whose autonomous.* parameters are set on arm
     arm_timeout_s: 3.0           # s allowed for the bridge's answers

@@ -61,7 +61,9 @@ class ControllerConfig:
     hysteresis_dps: float = 0.0
     debounce_samples: int = 1
     max_inflation_s: float = 2.0
-    imu_silence_timeout_s: float = 0.1
+    # > the bridge's request_timeout_s + poll_period_s (0.3 + 0.01 s by default): one slow
+    # poll must not latch the fault (docs/interfaces.md, the IMU-silence rule).
+    imu_silence_timeout_s: float = 0.5
 
     def validate(self) -> ControllerConfig:
         """Return self if every field is valid; else raise :class:`ConfigError` (first bad one)."""
@@ -187,8 +189,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'for the rest of the trial (bladder protection); applies to mode on too', 's',
               0.0,
               MAX_INFLATION_LIMIT_S, min_exclusive=True),
-    ParamSpec('imu_silence_timeout_s', 0.1, 'no IMU message (arrival time) for this long while '
-              'armed -> pump off, fault imu_silence latched until disarm, ERROR diagnostic', 's',
+    ParamSpec('imu_silence_timeout_s', 0.5, 'no IMU message (arrival time) for this long while '
+              'armed -> pump off, fault imu_silence latched until disarm, ERROR diagnostic; '
+              'must exceed the bridge request_timeout_s + poll_period_s', 's',
               0.0, IMU_SILENCE_LIMIT_S, min_exclusive=True),
     ParamSpec('bridge_node', 'bridge_node', 'name of the bridge node whose autonomous.* '
               'parameters are set on arm (onboard placement); fixed at start-up',
