@@ -77,7 +77,7 @@ def test_bad_parameters_refused_at_start_with_reason(name, value, reason, launch
 def test_config_yaml_equals_declared_defaults():
     from sgi_bridge.bridge_config import PARAMETERS
 
-    tree = yaml.safe_load(CONFIG.read_text())['bridge_node']['ros__parameters']
+    tree = yaml.safe_load(CONFIG.read_text())['/**']['ros__parameters']
 
     def flatten(node: dict, prefix: str = '') -> dict:
         out = {}

@@ -306,7 +306,7 @@ def test_shipped_yaml_equals_the_declared_defaults():
 
     path = (Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / 'sgi_control' / 'config'
             / 'controller_node.yaml')
-    shipped = yaml.safe_load(path.read_text())['controller_node']['ros__parameters']
+    shipped = yaml.safe_load(path.read_text())['/**']['ros__parameters']
     assert shipped == defaults(PARAMETERS)
     assert config_from_values(shipped) == ControllerConfig()
 

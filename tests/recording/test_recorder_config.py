@@ -17,7 +17,7 @@ SPECS = by_name(PARAMETERS)
 
 
 def test_the_shipped_yaml_holds_exactly_the_defaults():
-    shipped = yaml.safe_load(CONFIG.read_text())['recorder_node']['ros__parameters']
+    shipped = yaml.safe_load(CONFIG.read_text())['/**']['ros__parameters']
     assert shipped == defaults(PARAMETERS)
 
 

@@ -147,7 +147,7 @@ def test_defaults_equal_config_yaml_and_bad_values_are_rejected(launcher, ros_no
     proc = launcher.ros_run('sgi_recording', 'recorder_node')  # no overrides: the defaults
     proc.wait_for_output(r'recorder ready', timeout=30)
     config = Path(get_package_share_directory('sgi_recording')) / 'config' / 'recorder_node.yaml'
-    shipped = yaml.safe_load(config.read_text())['recorder_node']['ros__parameters']
+    shipped = yaml.safe_load(config.read_text())['/**']['ros__parameters']
     get_client = ros_node.node.create_client(GetParameters, 'recorder_node/get_parameters')
     assert get_client.wait_for_service(timeout_sec=scaled(30))
     future = get_client.call_async(GetParameters.Request(names=list(shipped)))

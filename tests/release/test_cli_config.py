@@ -21,7 +21,7 @@ def test_trial_yaml_equals_the_defaults():
 
 def test_release_node_yaml_equals_the_declared_defaults():
     values = yaml.safe_load((CONFIG / 'release_node.yaml').read_text())
-    params = values['release_node']['ros__parameters']
+    params = values['/**']['ros__parameters']
     assert params == defaults(PARAMETERS)
 
 

@@ -221,7 +221,7 @@ def test_virtual_board_runs_the_firmware_models_rules():
 
 def test_config_yaml_equals_declared_defaults():
     data = yaml.safe_load((TOP / 'ros_ws/src/sgi_sim/config/sim_node.yaml').read_text())
-    params = data['sim_node']['ros__parameters']
+    params = data['/**']['ros__parameters']
     assert params == {name: spec.default for name, spec in PARAMETER_SPECS.items()}
 
 

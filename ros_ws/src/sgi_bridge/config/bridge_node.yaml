@@ -1,6 +1,9 @@
 # bridge_node parameters; every value equals the declared default (tests/bridge checks it).
 # Units and ranges: docs/interfaces.md (sgi_bridge section) and the parameter descriptors.
-bridge_node:
+# Keyed '/**' (any node name in any namespace): the file applies to the node it is given to
+# with --params-file even when it is renamed or runs under a rig's namespace (a file keyed
+# by the name 'bridge_node' would be ignored silently there).
+/**:
   ros__parameters:
     device_url: http://127.0.0.1:8080
     token: ''

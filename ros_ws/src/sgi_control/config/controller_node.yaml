@@ -1,5 +1,8 @@
 # controller_node parameters; every value equals the declared default (docs/interfaces.md).
-controller_node:
+# Keyed '/**' (any node name in any namespace): the file applies to the node it is given to
+# with --params-file even when it is renamed or runs under a rig's namespace (a file keyed
+# by the name 'controller_node' would be ignored silently there).
+/**:
   ros__parameters:
     mode: threshold              # off | threshold | on
     placement: onboard           # onboard (firmware decides) | offboard (this node decides)

@@ -83,7 +83,9 @@ class ControllerNode(Node):
         values = parameters.declare(self, PARAMETERS)
         self._config = config_from_values(values)
         self._placement = values['placement']
-        self._bridge_node = values['bridge_node'].strip('/')
+        # Relative (no leading '/'): the bridge in this node's namespace, so one rig's graph
+        # runs unchanged under a namespace; a leading '/' names one absolutely.
+        self._bridge_node = values['bridge_node'].rstrip('/')
         self._arm_timeout_s = values['arm_timeout_s']
         parameters.on_set_check(self, PARAMETERS, self._on_parameter_changes)
 
@@ -129,7 +131,7 @@ class ControllerNode(Node):
         self._enable_client = self.create_client(SetBool, 'autonomous/enable',
                                                  callback_group=self._client_group)
         self._bridge_params_client = self.create_client(
-            SetParameters, f'/{self._bridge_node}/set_parameters',
+            SetParameters, f'{self._bridge_node}/set_parameters',
             callback_group=self._client_group)
         self.create_timer(TICK_PERIOD_S, self._on_tick, callback_group=self._io_group)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
@@ -137,7 +139,7 @@ class ControllerNode(Node):
         self._publish_state()
         self.get_logger().info(
             f'controller ready: placement {self._placement}, {self._config.condition()}, '
-            f'bridge /{self._bridge_node}')
+            f'bridge {self.resolve_service_name(self._bridge_node)}')
 
     # ---- parameters ------------------------------------------------------------------------
     def _on_parameter_changes(self, changes: dict[str, Any]) -> str | None:
@@ -377,7 +379,7 @@ class ControllerNode(Node):
             Parameter('autonomous.latch', Parameter.Type.BOOL, config.latch).to_parameter_msg(),
         ]
         result = await self._call(self._bridge_params_client, request,
-                                  f'/{self._bridge_node}/set_parameters')
+                                  self.resolve_service_name(self._bridge_params_client.srv_name))
         for param, outcome in zip(request.parameters, result.results, strict=False):
             if not outcome.successful:
                 raise ArmRefused(f'bridge refused {param.name}: {outcome.reason}')

@@ -1,5 +1,8 @@
 # recorder_node parameters; the values equal the declared defaults (docs/interfaces.md).
-recorder_node:
+# Keyed '/**' (any node name in any namespace): the file applies to the node it is given to
+# with --params-file even when it is renamed or runs under a rig's namespace (a file keyed
+# by the name 'recorder_node' would be ignored silently there).
+/**:
   ros__parameters:
     topics:
       - imu/data_raw

@@ -1,5 +1,8 @@
 # Defaults of release_node (equal to the declared defaults; see docs/interfaces.md).
-release_node:
+# Keyed '/**' (any node name in any namespace): the file applies to the node it is given to
+# with --params-file even when it is renamed or runs under a rig's namespace (a file keyed
+# by the name 'release_node' would be ignored silently there).
+/**:
   ros__parameters:
     device_url: http://127.0.0.1:8081
     token: ''

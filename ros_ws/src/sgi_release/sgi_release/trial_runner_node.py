@@ -92,7 +92,9 @@ class TrialRunnerNode(Node):
                 'magnet/hold', 'magnet/release', 'trial/end', 'calibrate_gyro',
                 'controller/arm', 'controller/disarm', 'recorder/start', 'recorder/stop')}
         self._params_client = self.create_client(
-            SetParameters, f'/{settings.controller_node}/set_parameters')
+            # Relative unless given with a leading '/': the controller in this node's
+            # namespace, so a rig's graph runs unchanged under a namespace.
+            SetParameters, f"{settings.controller_node.rstrip('/')}/set_parameters")
         self._metadata_pub = self.create_publisher(String, topics.TRIAL_METADATA.name,
                                                    topic_profile(topics.TRIAL_METADATA))
         self._events_pub = self.create_publisher(String, topics.TRIAL_EVENTS.name,

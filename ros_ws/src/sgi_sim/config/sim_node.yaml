@@ -1,6 +1,9 @@
 # Defaults of sim_node (equal to the declared defaults: tests/sim_node checks it).
 # Units and ranges: docs/interfaces.md (sgi_sim section) and sgi_sim/sim_params.py.
-sim_node:
+# Keyed '/**' (any node name in any namespace): the file applies to the node it is given to
+# with --params-file even when it is renamed or runs under a rig's namespace (a file keyed
+# by the name 'sim_node' would be ignored silently there).
+/**:
   ros__parameters:
     interface: topics
     plant: dem
