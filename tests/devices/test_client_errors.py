@@ -307,3 +307,78 @@ def test_errors_of_the_http_layer_are_json_too(intruder_emulator):
     reply = requests.post(emulator.url + '/api/v1/pump', data=b'{"duty": 0.5',
                           headers={'Content-Type': 'application/json'}, timeout=SLOW_OK_S)
     assert reply.status_code == 400 and reply.json() == {'ok': False, 'error': 'malformed JSON'}
+
+
+class _RawBodyServer:
+    """Answers every request on 127.0.0.1 with ``status`` and the raw ``body`` bytes (bodies
+    no emulator knob makes, e.g. hostile JSON); one thread per connection, ``close()`` ends
+    them."""
+
+    def __init__(self, status: int, body: bytes) -> None:
+        import socket
+        import threading
+
+        self._listener = socket.socket()
+        self._listener.bind(('127.0.0.1', 0))
+        self._listener.listen()
+        self._head = (f'HTTP/1.1 {status} X\r\nContent-Type: application/json\r\n'
+                      f'Content-Length: {len(body)}\r\nConnection: close\r\n\r\n').encode()
+        self._body = body
+        self.url = f'http://127.0.0.1:{self._listener.getsockname()[1]}'
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                connection, _ = self._listener.accept()
+            except OSError:
+                return  # closed
+            with connection:
+                connection.recv(65536)
+                connection.sendall(self._head + self._body)
+
+    def close(self) -> None:
+        self._listener.close()
+        self._thread.join(timeout=5.0)
+
+
+HUGE_INTEGER = b'1' * 5000  # past Python's 4300-digit int conversion limit: ValueError
+DEEP_NESTING = b'[' * 200_000 + b']' * 200_000  # past the recursion limit: RecursionError
+
+
+@pytest.mark.parametrize('status', [200, 500])
+@pytest.mark.parametrize('body, needle', [
+    (b'{"ok": true, "device": "sgi-intruder", "t_us": ' + HUGE_INTEGER + b'}', 'reply is'),
+    (b'{"ok": true, "device": ' + DEEP_NESTING + b'}', 'reply is'),
+    (DEEP_NESTING, 'reply is')])
+def test_hostile_json_is_a_typed_error_not_a_crash(status, body, needle):
+    """A reply with a 5000-digit integer or nesting deeper than the parser's recursion limit
+    raised ValueError / RecursionError out of the client (and killed the bridge's services
+    and the release node); now it is the client's MalformedReplyError (200) or the status'
+    typed error (5xx), with a short message."""
+    server = _RawBodyServer(status, body)
+    try:
+        for client in (IntruderClient(server.url, timeout_s=SLOW_OK_S),
+                       ReleaseClient(server.url, timeout_s=SLOW_OK_S)):
+            expected = errors.MalformedReplyError if status == 200 else errors.DeviceError
+            with pytest.raises(expected) as caught:
+                client.info()
+            if status == 200:
+                assert needle in str(caught.value)
+            else:
+                assert isinstance(caught.value, errors.HttpStatusError), type(caught.value)
+            assert len(str(caught.value)) < 400
+            client.close()
+    finally:
+        server.close()
+
+
+def test_parse_json_turns_every_decode_failure_into_one_error():
+    from sgi_common.firmware.wire import ReplyDecodeError, parse_json
+
+    assert parse_json(b'{"a": [1, 2.5, null]}') == {'a': [1, 2.5, None]}
+    for raw, needle in ((HUGE_INTEGER, 'cannot be decoded'), (DEEP_NESTING, 'nested'),
+                        (b'\xff\xfe{', 'UTF-8'), (b'{"a": ', 'not JSON')):
+        with pytest.raises(ReplyDecodeError, match=needle):
+            parse_json(raw)

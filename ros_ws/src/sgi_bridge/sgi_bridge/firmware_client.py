@@ -26,6 +26,7 @@ from sgi_common.firmware.wire import (
     MagnetReply,
     PumpReply,
     ReleaseInfo,
+    ReplyDecodeError,
     SampleBatch,
     WireFormatError,
     decode_bias,
@@ -35,6 +36,7 @@ from sgi_common.firmware.wire import (
     decode_release_info,
     decode_sample_batch,
     field,
+    parse_json,
 )
 
 from sgi_bridge import errors
@@ -148,8 +150,10 @@ class _BoardClient:
 
     def _decode(self, raw: bytes, status: int, path: str) -> dict[str, Any]:
         try:
-            reply = json.loads(raw)
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            # Not json.loads: a hostile body (a 5000-digit integer, deep nesting) raises
+            # ValueError or RecursionError there, which must not escape the typed errors.
+            reply = parse_json(raw)
+        except ReplyDecodeError:
             reply = None
         if status != 200:
             self._raise_status(reply, raw, status, path)

@@ -8,8 +8,10 @@ which wraps every 2**32 us.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import json
 import math
 from typing import Any
+from urllib.parse import urlsplit
 
 from sgi_common.firmware.errors import FirmwareError
 
@@ -318,3 +320,54 @@ def optional_field(obj: dict[str, Any], key: str, kind: type) -> Any:
 
 def _is_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
+
+
+# -- reply bodies and board addresses ----------------------------------------------------------
+class ReplyDecodeError(FirmwareError, ValueError):
+    """A reply body is not JSON this host can read: not UTF-8, not JSON, an integer longer
+    than Python converts (4300 digits by default), or nesting deeper than the parser's
+    recursion limit. The message says which, never the whole body."""
+
+
+def parse_json(raw: bytes | str) -> Any:
+    """The JSON value of a reply body, or ReplyDecodeError.
+
+    ``json.loads`` raises more than JSONDecodeError on hostile input: ValueError for an
+    integer past ``sys.get_int_max_str_digits()`` and RecursionError for deep nesting; a
+    board (or anything answering in its place) must not be able to kill the caller with
+    either.
+    """
+    try:
+        return json.loads(raw)
+    except UnicodeDecodeError:
+        raise ReplyDecodeError('reply is not UTF-8 text') from None
+    except json.JSONDecodeError as exc:
+        raise ReplyDecodeError(f'reply is not JSON ({exc.msg} at byte {exc.pos})') from None
+    except RecursionError:
+        raise ReplyDecodeError('reply is nested too deeply to decode') from None
+    except ValueError as exc:  # e.g. "Exceeds the limit (4300 digits) for integer string"
+        raise ReplyDecodeError(f'reply holds a value that cannot be decoded ({exc})') from None
+
+
+def board_url_problem(url: str) -> str | None:
+    """Why ``url`` is not a board base URL ``http(s)://host[:port]``, or None if it is.
+
+    Refused: another scheme, no host (``http://``), user info (a token goes in a token file,
+    never in the URL), a path, query or fragment, a port out of 1..65535.
+    """
+    try:
+        parts = urlsplit(url)
+        port = parts.port  # raises ValueError when out of 0..65535 or not a number
+    except ValueError as exc:
+        return f'is not a valid URL ({exc})'
+    if parts.scheme not in ('http', 'https'):
+        return f'scheme must be http or https, not {parts.scheme!r}'
+    if not parts.hostname:
+        return 'has no host'
+    if parts.username is not None or parts.password is not None:
+        return 'must not carry user info (a token goes in a token file)'
+    if parts.path not in ('', '/') or parts.query or parts.fragment:
+        return 'must have no path, query or fragment'
+    if port == 0:
+        return 'port 0 is not a port'
+    return None
