@@ -25,7 +25,7 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$venv/.sgi_pins" 2>/dev/null)" != "$
     "$venv/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt 2>&1 \
         | grep -v "^WARNING: Location '.*' is ignored" >&2 || true
     # The pipe hides pip's status: check the install by importing what it installed.
-    "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, rosbags, lammps' >&2
+    "$venv/bin/python" -c 'import rclpy, sensor_msgs.msg, diagnostic_msgs.msg, std_srvs.srv, numba, mcap_ros2, rosbags, lammps, foxglove, websockets' >&2
     echo "$pins_hash" > "$venv/.sgi_pins"
     rm -f "$ws/.sgi_build"
 fi
