@@ -194,3 +194,46 @@ def test_manual_steps_name_the_wall(tmp_path):
     walls = [p for p in prompts if 'release point' in p]
     assert walls[0].startswith('Move the release point next to the right side wall')
     assert walls[1].startswith('Move the release point to the cell centre')
+
+
+class InvalidRunner(FakeRunner):
+    """Trial ``trial_id`` comes out invalid (a controller fault) its first ``times`` runs."""
+
+    def __init__(self, trial_id, times):
+        super().__init__()
+        self.invalid_id, self.times = trial_id, times
+
+    def __call__(self, trial, path):
+        summary = super().__call__(trial, path)
+        if trial.trial_id == self.invalid_id and self.times > 0:
+            self.times -= 1
+            summary = TrialSummary(trial.trial_id, trial.condition.to_dict(), 'invalid',
+                                   invalid_reasons=['controller fault imu_silence at t = '
+                                                    '0.120 s (step wait_at_rest)'])
+            write_summary_json(path, summary)
+            summary = summary.to_dict()
+        return summary
+
+
+def test_an_invalid_trial_is_never_counted_and_is_run_again_even_with_yes(tmp_path):
+    said = []
+    runner = InvalidRunner('002_b2-off_r02', times=2)
+    campaign = Campaign(parse_campaign(SMALL), tmp_path, runner, lambda _t: '', said.append,
+                        lambda: 0.0, stop_on_failure=True)
+    assert campaign.run() is True
+    assert runner.ran.count('002_b2-off_r02') == 3
+    assert sorted(p.name for p in (tmp_path / 'invalid').iterdir()) == [
+        '002_b2-off_r02.1.json', '002_b2-off_r02.2.json']
+    assert campaign.failures == 0 and campaign.state.invalid_reruns == 2
+    assert any('INVALID (not counted): controller fault imu_silence' in s for s in said)
+    assert said[-1].endswith('; 2 invalid trial(s) run again')
+
+
+def test_an_invalid_trial_past_the_rerun_bound_counts_as_a_failure(tmp_path):
+    runner = InvalidRunner('001_b2-off_r01', times=5)
+    campaign = Campaign(parse_campaign(SMALL), tmp_path, runner, lambda _t: '', lambda s: None,
+                        lambda: 0.0, stop_on_failure=True, max_invalid_reruns=1)
+    assert campaign.run() is False
+    assert runner.ran == ['001_b2-off_r01', '001_b2-off_r01']
+    assert not is_finished(tmp_path, plan_trials(campaign.plan)[0])
+    assert campaign.failures == 1 and campaign.state.invalid_reruns == 1

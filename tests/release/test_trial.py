@@ -355,3 +355,46 @@ def test_bad_trial_config_rejected(kwargs):
 def test_condition_labels():
     assert TrialCondition().label() == 'b2-threshold-70-offboard'
     assert TrialCondition(ballast_units=1, mode='off', side_wall=True).label() == 'b1-off-wall'
+
+
+def test_a_controller_fault_while_armed_makes_the_trial_invalid_with_which_and_when():
+    trial, actions, clock = run_to_release()
+    # A latched fault of an earlier trial came before this arm: not this trial's.
+    assert trial.step is Step.WAIT_REST
+    trial.on_controller_fault('imu_silence', RELEASE_NS + 250_000_000, 'no IMU for 0.5 s')
+    trial.on_controller_fault('imu_silence', RELEASE_NS + 260_000_000)  # republished: once
+    feed_profile(trial, clock)
+    assert trial.step is Step.DONE and trial.outcome == 'invalid'
+    s = trial.summary
+    assert s.outcome == 'invalid' and s.failed_step is None
+    assert s.invalid_reasons == [
+        'controller fault imu_silence at t = 0.250 s (step wait_at_rest): no IMU for 0.5 s']
+    assert s.controller_faults == [{'fault': 'imu_silence', 'stamp_ns': RELEASE_NS + 250_000_000,
+                                    't_s': pytest.approx(0.25)}]
+    assert 'INVALID: controller fault imu_silence' in s.text()
+    # The summary in the bag says so too (it was written after the fault).
+    assert actions.metadata[1]['outcome'] == 'invalid'
+
+
+def test_a_fault_outside_the_armed_steps_is_ignored():
+    clock = FakeClock()
+    trial = Trial(TrialCondition(), FakeActions(answers={'calibrate': 'hang'}), clock,
+                  trial_id='t1')
+    trial.start()
+    assert trial.step is Step.CALIBRATE
+    trial.on_controller_fault('imu_silence', 5)  # a latched record from the last trial
+    assert trial.controller_faults == [] and trial.invalid_reasons == []
+
+
+def test_an_incomplete_bag_found_at_the_close_makes_the_trial_invalid():
+    class Actions(FakeActions):
+        def stop_bag(self, done):
+            trial.on_bag_incomplete('the recorder dropped 3 message(s) while the bag was open')
+            super().stop_bag(done)
+
+    trial, actions, clock = run_to_release(Actions())
+    feed_profile(trial, clock)
+    assert trial.step is Step.DONE
+    assert trial.summary.outcome == 'invalid'
+    assert trial.summary.invalid_reasons == [
+        'the recorder dropped 3 message(s) while the bag was open']

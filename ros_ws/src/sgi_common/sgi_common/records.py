@@ -281,7 +281,9 @@ class ControllerState:
 
     ``condition`` is the human-readable condition (``threshold 70 deg/s duty 1 latch``),
     ``config`` every ControllerConfig field; ``fault`` the rule's (``imu_silence``,
-    ``max_inflation``) or None; ``inflation_spent`` s of pump-on time this trial;
+    ``max_inflation``) or None; ``inflation_spent``: controller_node sends True once the
+    maximum inflation time is used up (the pump stays off for the rest of the trial), a
+    float (s of pump-on time) is read as well;
     ``device_agrees`` the onboard verdict (None before one).
     """
 
@@ -293,7 +295,7 @@ class ControllerState:
     condition: str
     config: Mapping[str, Any]
     fault: str | None = None
-    inflation_spent: float = 0.0
+    inflation_spent: bool | float = False
     triggered: bool = False
     device_agrees: bool | None = None
 
@@ -314,7 +316,9 @@ class ControllerState:
                    _take(n, data, 'placement', 'str'), _take(n, data, 'pump_duty', 'float'),
                    _take(n, data, 'condition', 'str'), config,
                    _take(n, data, 'fault', 'str', None),
-                   _take(n, data, 'inflation_spent', 'float', 0.0),
+                   _take(n, data, 'inflation_spent',
+                         'bool' if isinstance(data.get('inflation_spent'), bool) else 'float',
+                         False),
                    _take(n, data, 'triggered', 'bool', False),
                    _take(n, data, 'device_agrees', 'bool', None))
 

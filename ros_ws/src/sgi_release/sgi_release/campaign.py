@@ -7,6 +7,13 @@ source of truth on resume, so an interruption at any point (Ctrl-C during a tria
 between the summary and the state update) neither redoes nor loses a finished trial. A
 failed trial's summary is moved to ``failed/`` and the trial is run again.
 
+An ``invalid`` trial (it ran, but a controller fault or an incomplete bag means its numbers
+are no measurement: the summary's ``invalid_reasons``) never counts as finished, so nothing
+downstream averages it in: its summary is moved to ``invalid/`` and the trial is run again
+at once, up to ``max_invalid_reruns`` times per trial (default
+:data:`MAX_INVALID_RERUNS`), also with ``--yes``; past that it counts as a failure. Every
+rerun is counted (``CampaignState.invalid_reruns``, the closing line).
+
 The manual steps follow the paper's METHODS: refill the bed before every trial (the funnel
 protocol), set the ballast when it changes, replace the battery every 3 trials, or earlier
 when the last summary's battery voltage is below ``battery_low_v``.
@@ -33,6 +40,8 @@ from sgi_release.trial import TrialConfig, lab_condition
 STATE_FILE = 'campaign_state.json'
 TRIALS_DIR = 'trials'
 FAILED_DIR = 'failed'
+INVALID_DIR = 'invalid'
+MAX_INVALID_RERUNS = 2  # per trial and session: a rig that keeps faulting needs a person
 _CONDITION_KEYS = {'ballast_units', 'mode', 'omega_start_dps', 'placement', 'side_wall'}
 _TOP_KEYS = {'name', 'repetitions', 'battery_swap_every', 'battery_low_v', 'placement',
              'trial', 'conditions'}
@@ -173,6 +182,7 @@ class CampaignState:
     side_wall: str | None = None  # the SideWall the release point is set up for
     last_battery_v: float | None = None
     battery_swaps: int = 0
+    invalid_reruns: int = 0  # invalid trials run again (over every session)
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__slots__}
@@ -298,7 +308,8 @@ class Campaign:
 
     def __init__(self, plan: CampaignPlan, campaign_dir: Path, run_trial: RunTrial,
                  ask: Callable[[str], str], say: Callable[[str], None],
-                 clock_s: Callable[[], float], stop_on_failure: bool = False) -> None:
+                 clock_s: Callable[[], float], stop_on_failure: bool = False,
+                 max_invalid_reruns: int = MAX_INVALID_RERUNS) -> None:
         self.plan = plan
         self.dir = Path(campaign_dir)
         self.state = load_state(self.dir, plan)
@@ -309,6 +320,12 @@ class Campaign:
         self._stop_on_failure = stop_on_failure
         self.durations_s: list[float] = []
         self.failures = 0
+        if isinstance(max_invalid_reruns, bool) or not isinstance(max_invalid_reruns, int) \
+                or not 0 <= max_invalid_reruns <= 100:
+            raise CampaignConfigError(
+                f'max_invalid_reruns must be 0..100, got {max_invalid_reruns!r}')
+        self.max_invalid_reruns = max_invalid_reruns
+        self.invalid = 0  # invalid trials this session (each rerun or, past the bound, failed)
 
     def run(self) -> bool:
         """Run until every trial is finished (True) or the operator quits / a failure stops."""
@@ -317,6 +334,7 @@ class Campaign:
         for trial in trials:
             if is_finished(self.dir, trial):
                 continue
+            reruns = 0
             while True:
                 done = sum(is_finished(self.dir, t) for t in trials)
                 self._say(f'[{progress_text(done, total, self.durations_s)}] next: '
@@ -330,15 +348,27 @@ class Campaign:
                     confirmed.append(step)
                 apply_manual_steps(self.state, trial, confirmed)
                 save_state(self.dir, self.state)
-                if self._run_one(trial):
+                outcome = self._run_one(trial)
+                if outcome == 'ok':
                     break
+                if outcome == 'invalid' and reruns < self.max_invalid_reruns:
+                    reruns += 1
+                    self.state.invalid_reruns += 1
+                    save_state(self.dir, self.state)
+                    self._say(f'trial {trial.trial_id} is invalid: running it again (rerun '
+                              f'{reruns} of at most {self.max_invalid_reruns})')
+                    continue
                 self.failures += 1
                 if self._stop_on_failure:
                     return False
-        self._say(f'[{total}/{total}] campaign {self.plan.name} complete in {self.dir}')
+        self._say(f'[{total}/{total}] campaign {self.plan.name} complete in {self.dir}'
+                  + (f'; {self.state.invalid_reruns} invalid trial(s) run again'
+                     if self.state.invalid_reruns else ''))
         return True
 
-    def _run_one(self, trial: PlannedTrial) -> bool:
+    def _run_one(self, trial: PlannedTrial) -> str:
+        """Run ``trial``: ``'ok'``, ``'invalid'`` or ``'failed'``; the summary of a trial
+        that is not ok is moved out of ``trials/`` (``invalid/`` or ``failed/``)."""
         path = summary_path(self.dir, trial)
         started = self._clock_s()
         summary = self._run_trial(trial, path)
@@ -346,12 +376,19 @@ class Campaign:
         record_trial(self.state, summary)
         save_state(self.dir, self.state)
         if summary.get('outcome') == 'ok' and is_finished(self.dir, trial):
-            return True
-        self._say(f'trial {trial.trial_id} failed at {summary.get("failed_step")}: '
-                  f'{summary.get("failure")}')
+            return 'ok'
+        invalid = summary.get('outcome') == 'invalid'
+        if invalid:
+            self.invalid += 1
+            reasons = summary.get('invalid_reasons') or []
+            self._say(f'trial {trial.trial_id} INVALID (not counted): '
+                      + '; '.join(str(r) for r in reasons))
+        else:
+            self._say(f'trial {trial.trial_id} failed at {summary.get("failed_step")}: '
+                      f'{summary.get("failure")}')
         if path.exists():
-            failed_dir = self.dir / FAILED_DIR
-            failed_dir.mkdir(parents=True, exist_ok=True)
-            n = len(list(failed_dir.glob(f'{trial.trial_id}.*.json'))) + 1
-            os.replace(path, failed_dir / f'{trial.trial_id}.{n}.json')
-        return False
+            kept = self.dir / (INVALID_DIR if invalid else FAILED_DIR)
+            kept.mkdir(parents=True, exist_ok=True)
+            n = len(list(kept.glob(f'{trial.trial_id}.*.json'))) + 1
+            os.replace(path, kept / f'{trial.trial_id}.{n}.json')
+        return 'invalid' if invalid else 'failed'

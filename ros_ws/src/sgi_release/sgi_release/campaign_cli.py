@@ -16,7 +16,13 @@ import time
 
 from sgi_common.process import Supervised
 
-from sgi_release.campaign import Campaign, PlannedTrial, load_campaign, plan_trials
+from sgi_release.campaign import (
+    MAX_INVALID_RERUNS,
+    Campaign,
+    PlannedTrial,
+    load_campaign,
+    plan_trials,
+)
 from sgi_release.errors import SgiReleaseError
 from sgi_release.summary import read_summary_json
 from sgi_release.trial import TrialConfig
@@ -35,6 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
                    'trial (emulator / simulation runs)')
     p.add_argument('--controller-node', default='controller_node')
     p.add_argument('--check-timeout-s', type=float, default=20.0)
+    p.add_argument('--max-invalid-reruns', type=int, default=MAX_INVALID_RERUNS,
+                   help='run an invalid trial (a controller fault, an incomplete bag) again '
+                   f'at most this many times before it counts as failed (default '
+                   f'{MAX_INVALID_RERUNS}); invalid trials are never counted')
     p.add_argument('--dry-run', action='store_true', help='print the plan and exit')
     return p
 
@@ -92,7 +102,8 @@ def main(args: list[str] | None = None) -> None:
 
     try:
         campaign = Campaign(plan, ns.dir, run_trial, ask, lambda s: print(s, flush=True),
-                            time.monotonic, stop_on_failure=ns.yes)
+                            time.monotonic, stop_on_failure=ns.yes,
+                            max_invalid_reruns=ns.max_invalid_reruns)
         complete = campaign.run()
     except SgiReleaseError as exc:
         print(f'campaign: {exc}', file=sys.stderr)

@@ -39,7 +39,7 @@ class TrialSummary:
 
     trial_id: str
     condition: dict
-    outcome: str  # 'ok' or 'failed'
+    outcome: str  # 'ok', 'invalid' (ran, but not a measurement: invalid_reasons) or 'failed'
     failed_step: str | None = None
     failure: str | None = None
     bag: str | None = None
@@ -57,6 +57,8 @@ class TrialSummary:
     battery_start_v: float | None = None
     battery_end_v: float | None = None
     cleanup_errors: list[str] = field(default_factory=list)
+    invalid_reasons: list[str] = field(default_factory=list)
+    controller_faults: list[dict] = field(default_factory=list)  # fault, stamp_ns, t_s
     schema: str = SUMMARY_SCHEMA
 
     def to_dict(self) -> dict:
@@ -86,6 +88,8 @@ class TrialSummary:
                 + (f' ({self.imu_gaps} GAPS: rotation unreliable)' if self.imu_gaps else ''))
         lines.append(f'  battery {_fmt(self.battery_start_v)} V -> {_fmt(self.battery_end_v)} V'
                      f', bag {self.bag}')
+        for reason in self.invalid_reasons:
+            lines.append(f'  INVALID: {reason}')
         for err in self.cleanup_errors:
             lines.append(f'  cleanup: {err}')
         return '\n'.join(lines)

@@ -18,6 +18,14 @@ the cleanup runs - disarm (pump off, always), the summary (outcome failed) if a 
 requested, stop_bag if a bag was requested - and the trial ends in ``failed``. Cleanup
 errors are collected, never hide the original failure, and never stop the remaining
 cleanup.
+
+A trial that ran every step can still be ``invalid``: its numbers are not a measurement of
+the condition. :meth:`Trial.on_controller_fault` (the controller reported a fault, e.g.
+``imu_silence``, while armed for this trial: the pump was off when the rule wanted it on)
+and :meth:`Trial.on_bag_incomplete` (the recorder did not write every message it received,
+or its writer failed) add a reason; the summary then says ``outcome: invalid`` with every
+reason (which fault, when, s from the release) in ``invalid_reasons``. A campaign does not
+count an invalid trial and runs it again.
 """
 
 from __future__ import annotations
@@ -57,6 +65,8 @@ class Step(StrEnum):
 
 
 FINAL_STEPS = (Step.DONE, Step.FAILED)
+# Steps during which the controller is armed for this trial: a fault seen then spoils it.
+ARMED_STEPS = (Step.START_BAG, Step.RELEASE, Step.WAIT_REST, Step.WRITE_SUMMARY)
 
 
 def _finite(name: str, value: float, low: float, high: float) -> float:
@@ -197,6 +207,8 @@ class Trial:
         self._battery_start_v: float | None = None
         self._triggers: list[dict] = []
         self._tail: tuple[float, float] | None = None  # (IMU stamp to reach, clock deadline)
+        self.invalid_reasons: list[str] = []
+        self.controller_faults: list[dict] = []  # {'fault', 'stamp_ns', 't_s'} per fault
 
     # Public events -------------------------------------------------------------------------
     @property
@@ -281,6 +293,42 @@ class Trial:
         if self.step in (Step.START_BAG, Step.RELEASE, Step.WAIT_REST):
             self._triggers.append(dict(record))
 
+    def on_controller_fault(self, fault: str, stamp_ns: int, detail: str = '') -> None:
+        """The controller reports ``fault`` (``controller/state``) at node time ``stamp_ns``.
+
+        Counted only while the controller is armed for this trial (from the arm's success to
+        the disarm), once per fault name: a latched record of an earlier trial changes
+        nothing. The trial then ends ``invalid``, the reason naming the fault and its time.
+        """
+        if self.step not in ARMED_STEPS or not isinstance(fault, str) or not fault:
+            return
+        if any(f['fault'] == fault for f in self.controller_faults):
+            return
+        t_s = None if self.release_stamp_ns is None \
+            else (int(stamp_ns) - self.release_stamp_ns) * 1e-9
+        self.controller_faults.append({'fault': fault, 'stamp_ns': int(stamp_ns), 't_s': t_s})
+        when = 'before the release' if t_s is None or t_s < 0 else f'at t = {t_s:.3f} s'
+        self.invalid_reasons.append(
+            f'controller fault {fault} {when} (step {self.step.value})'
+            + (f': {detail}' if detail else ''))
+
+    def on_bag_incomplete(self, reason: str) -> None:
+        """The recorder did not write every message of this trial's bag: ``invalid``."""
+        if reason and reason not in self.invalid_reasons:
+            self.invalid_reasons.append(reason)
+            if self.step is Step.DONE:
+                self.summary = self._build_summary()
+
+    @property
+    def outcome(self) -> str:
+        """``failed`` (a step failed), ``invalid`` (ran, but not a measurement) or ``ok``;
+        ``running`` before the end."""
+        if self.failed_step is not None:
+            return 'failed'
+        if not self.finished:
+            return 'running'
+        return 'invalid' if self.invalid_reasons else 'ok'
+
     def on_device_trigger(self, record: dict) -> None:
         """The bridge's ``autonomous/triggered`` record (``{"seq", "t_us", "stamp_ns"}``).
 
@@ -297,6 +345,9 @@ class Trial:
         self.history.append((self._clock_s(), step))
         if step in FINAL_STEPS:
             self._wait = None
+            if step is Step.DONE:
+                # Reasons found after the summary record (disarm, the bag's close) count too.
+                self.summary = self._build_summary()
             return
         if step is Step.WAIT_REST:
             self._released_at_s = self._clock_s()
@@ -455,13 +506,16 @@ class Trial:
     def _build_summary(self) -> TrialSummary:
         summary = TrialSummary(
             trial_id=self.trial_id, condition=self.condition.to_dict(),
-            outcome='failed' if self.failed_step else 'ok',
+            outcome='failed' if self.failed_step else (
+                'invalid' if self.invalid_reasons else 'ok'),
             failed_step=self.failed_step.value if self.failed_step else None,
             failure=self.failure, bag=self.bag, release_stamp_ns=self.release_stamp_ns,
             release_device_t_us=self.release_device_t_us,
             battery_start_v=self._battery_start_v if self._battery_start_v is not None
             else self._battery_v,
-            battery_end_v=self._battery_v, cleanup_errors=self.cleanup_errors)
+            battery_end_v=self._battery_v, cleanup_errors=self.cleanup_errors,
+            invalid_reasons=list(self.invalid_reasons),
+            controller_faults=[dict(f) for f in self.controller_faults])
         if self.release_stamp_ns is not None:
             rotation, peak, used, gaps = motion_summary(
                 self._stamps_s, self._omega, self.release_stamp_ns * 1e-9)

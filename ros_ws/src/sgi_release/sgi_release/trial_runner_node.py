@@ -6,12 +6,21 @@ with done-callbacks, the controller's parameter service) and drives the
 subscriptions (IMU, battery, controller trigger). Everything runs on one single-threaded
 executor, so the state machine is only ever touched from one thread. ``finished`` (a
 Future) completes when the trial reaches ``done`` or ``failed``.
+
+Inputs are untrusted: a message on a String topic that is not its record (not JSON, not an
+object, wrong types) is a counted, logged rejection (``rejected``, by topic), never an
+exception; and an exception escaping any callback is reported and aborts the trial through
+its cleanup (controller disarmed, pump off, bag closed) instead of killing the node first.
+The controller's ``controller/state`` faults and the recorder's ``recorder/status``
+(state ``failed``, ``dropped`` growing, ``messages`` short of ``received``) make an
+otherwise complete trial ``invalid``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+import functools
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -26,6 +35,7 @@ from sgi_common import topics
 from sgi_common.cdr import CdrError, imu_stamp_and_omega_z
 from sgi_common.condition import TrialCondition
 from sgi_common.records import (
+    ControllerState,
     ControllerTrigger,
     DeviceTrigger,
     MetadataRecord,
@@ -52,6 +62,7 @@ RELEASE_DIAG_NAME = 'sgi_release: release board'
 # request, that would not refuse, so the recorder's "recording" has reached it too.
 RELEASE_READY_WAIT_S = 3.0
 RECORDER_CATCH_UP_S = 10.0  # stop_bag: wait at most this long for the recorder to catch up
+REJECT_LOG_PERIOD_S = 5.0  # a stray publisher's garbage is logged at most this often per topic
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +97,14 @@ class TrialRunnerNode(Node):
         self._imu_since_bag: int | None = None  # IMU messages we got while the bag is open
         self._recorder_messages = 0
         self._pending_stop: tuple[Done, float] | None = None
+        self.rejected: dict[str, int] = {}  # topic -> messages refused as unreadable
+        self.callback_errors = 0
+        self._recorder_dropped: int | None = None  # the last status's total
+        self._dropped_at_start: int | None = None  # ... when recorder/start was asked
+        self._recorder_received: int | None = None
+        self._bag_path: str | None = None
+        self._bag_confirmed = False  # a status said recording into our bag
+        self._bag_problems: list[str] = []
 
         self._trigger_clients: dict[str, Client] = {
             name: self.create_client(Trigger, name) for name in (
@@ -103,7 +122,8 @@ class TrialRunnerNode(Node):
         def subscribe(msg_type: type, topic: topics.Topic, callback: Callable,
                       depth: int | None = None, raw: bool = False) -> None:
             # Draining: a burst of IMU samples is taken in one callback (sgi_common.ros.draining).
-            create_draining_subscription(self, msg_type, topic.name, callback,
+            create_draining_subscription(self, msg_type, topic.name,
+                                         self._guarded(topic.name, callback),
                                          topic_profile(topic, depth), raw=raw)
 
         # Raw: the two fields are read from the CDR bytes (see imu_stamp_and_omega_z).
@@ -112,16 +132,57 @@ class TrialRunnerNode(Node):
         subscribe(String, topics.CONTROLLER_TRIGGER, self._on_trigger)
         subscribe(String, topics.AUTONOMOUS_TRIGGERED, self._on_device_trigger)
         subscribe(String, topics.RECORDER_STATUS, self._on_recorder_status)
+        subscribe(String, topics.CONTROLLER_STATE, self._on_controller_state)
         subscribe(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                   DIAGNOSTICS_SUB_DEPTH)
         self.trial = Trial(condition, self, self._now_s, config, trial_id=settings.trial_id)
         self._last_step = self.trial.step
-        self.create_timer(TICK_PERIOD_S, self._on_tick)
+        self.create_timer(TICK_PERIOD_S, self._guarded('tick', self._on_tick))
         self.trial.start()
 
     # ---- inputs ----------------------------------------------------------------------------
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _guarded(self, what: str, callback: Callable) -> Callable:
+        """``callback`` that cannot kill the node: an escaping exception is logged, counted
+        and ends the trial through its cleanup (an exception in an rclpy callback would end
+        the spin, and with it the cleanup, leaving the controller armed and the bag open)."""
+
+        @functools.wraps(callback)
+        def guarded(*args: object) -> None:
+            try:
+                callback(*args)
+            except Exception as exc:  # noqa: BLE001 - reported, then the trial is aborted
+                self.callback_errors += 1
+                self.get_logger().error(f'{what}: {type(exc).__name__}: {exc}; ending the '
+                                        'trial through its cleanup')
+                if what == 'tick' and self.callback_errors > 3:
+                    self._emergency_cleanup(f'{what}: {exc}')
+                elif not self.trial.finished:
+                    self.request_abort(f'internal error in {what}: {type(exc).__name__}: '
+                                       f'{exc}')
+
+        return guarded
+
+    def _emergency_cleanup(self, reason: str) -> None:
+        """The state machine itself keeps failing: disarm and close the bag directly, once."""
+        if self.finished.done():
+            return
+        self.get_logger().error(f'trial cannot continue ({reason}): disarming the controller '
+                                'and stopping the recorder directly')
+        for name in ('controller/disarm', 'recorder/stop'):
+            client = self._trigger_clients[name]
+            if client.service_is_ready():
+                client.call_async(Trigger.Request())
+        self.finished.set_result(None)
+
+    def _reject(self, topic: str, exc: Exception) -> None:
+        """Count and log (throttled per topic) a message that is not its topic's record."""
+        self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        self.get_logger().warning(
+            f'rejected {topic} message #{self.rejected[topic]}: {exc}',
+            throttle_duration_sec=REJECT_LOG_PERIOD_S)
 
     def _on_imu(self, cdr: bytes) -> None:
         self._last_imu_s = self._now_s()
@@ -141,7 +202,7 @@ class TrialRunnerNode(Node):
         try:
             record = ControllerTrigger.from_json(msg.data)
         except RecordError as exc:
-            self.get_logger().warning(f'unreadable controller/trigger: {exc}')
+            self._reject(topics.CONTROLLER_TRIGGER.name, exc)
             return
         self.trial.on_trigger(record.to_dict())
 
@@ -151,17 +212,38 @@ class TrialRunnerNode(Node):
         try:
             record = DeviceTrigger.from_json(msg.data)
         except RecordError as exc:
-            self.get_logger().warning(f'unreadable autonomous/triggered: {exc}')
+            self._reject(topics.AUTONOMOUS_TRIGGERED.name, exc)
             return
         self.trial.on_device_trigger(
             {'seq': record.seq, 't_us': record.t_us, 'stamp_ns': record.stamp_ns})
 
+    def _on_controller_state(self, msg: String) -> None:
+        try:
+            state = ControllerState.from_json(msg.data)
+        except RecordError as exc:
+            self._reject(topics.CONTROLLER_STATE.name, exc)
+            return
+        if state.fault is not None:
+            self.trial.on_controller_fault(state.fault, self.get_clock().now().nanoseconds,
+                                           f'controller/state {state.condition}')
+
     def _on_recorder_status(self, msg: String) -> None:
-        self._recorder_seen = True
         try:
             status = RecorderStatus.from_json(msg.data)
-        except RecordError:
+        except RecordError as exc:
+            self._reject(topics.RECORDER_STATUS.name, exc)
             return
+        self._recorder_seen = True
+        self._recorder_dropped = status.dropped
+        ours = self._bag_path is not None and status.bag == self._bag_path
+        if ours and status.recording:
+            self._bag_confirmed = True
+            self._recorder_received = status.received
+        if self._bag_confirmed and self._imu_since_bag is not None and (
+                status.state == 'failed' or (ours and not status.recording)):
+            # Our bag was being written and the recorder stopped writing it on its own.
+            self._bag_problem(f'recorder {status.state or "stopped recording"} while the bag '
+                              f'was open: {status.failure or "no reason given"}')
         if not status.recording:
             return
         self._recorder_messages = status.messages
@@ -204,6 +286,9 @@ class TrialRunnerNode(Node):
         print('summary: ' + ', '.join(str(p) for p in self.summary_files), flush=True)
         if summary.outcome == 'ok':
             return 0
+        if summary.outcome == 'invalid':
+            print('INVALID: ' + '; '.join(summary.invalid_reasons), flush=True)
+            return 1
         print(f'FAILED at step {summary.failed_step}: {summary.failure}', flush=True)
         return 130 if self._interrupted else 1
 
@@ -296,9 +381,12 @@ class TrialRunnerNode(Node):
         self._trigger('controller/disarm', set_condition)
 
     def start_bag(self, done: Done) -> None:
+        self._dropped_at_start = self._recorder_dropped
+
         def started(ok: bool, message: str) -> None:
             if ok:
                 self._imu_since_bag = 0
+                self._bag_path = message
             done(ok, message)
 
         self._trigger('recorder/start', started)
@@ -324,23 +412,37 @@ class TrialRunnerNode(Node):
         self._pending_stop = (done, self._now_s() + wait_s)
         self._poll_stop()
 
+    def _bag_problem(self, problem: str) -> None:
+        if problem not in self._bag_problems:
+            self._bag_problems.append(problem)
+            self.get_logger().error(problem)
+
     def _poll_stop(self) -> None:
         done, deadline = self._pending_stop
         behind = (self._imu_since_bag or 0) - self._recorder_messages
+        if self._recorder_received is not None:
+            # The recorder's own count: every message it received for the bag, written.
+            behind = max(behind, self._recorder_received - self._recorder_messages)
         if behind > 0 and self._now_s() < deadline and self.trial.failed_step is None:
             return
         self._pending_stop = None
         self._imu_since_bag = None
-        if behind <= 0 or self.trial.failed_step is not None:
+        if self.trial.failed_step is not None:
             self._trigger('recorder/stop', done)
             return
-        problem = (f'the recorder was still {behind} message(s) behind the IMU samples this '
-                   'trial received: the bag misses the end of the trial')
-        self.get_logger().error(problem)
+        if behind > 0:
+            self._bag_problem(f'the recorder was still {behind} message(s) behind when the '
+                              'bag was closed: the bag misses the end of the trial')
 
         def stopped(ok: bool, message: str) -> None:
-            # The bag is closed and readable either way, but incomplete: the trial failed.
-            done(False, problem if ok else f'{problem}; {message}')
+            # The bag is closed and readable, but an incomplete one is no measurement.
+            dropped = (self._recorder_dropped or 0) - (self._dropped_at_start or 0)
+            if dropped > 0:
+                self._bag_problem(f'the recorder dropped {dropped} message(s) while the bag '
+                                  'was open')
+            for problem in self._bag_problems:
+                self.trial.on_bag_incomplete(problem)
+            done(ok, message)
 
         self._trigger('recorder/stop', stopped)
 
@@ -373,6 +475,10 @@ class TrialRunnerNode(Node):
     def _finish(self) -> None:
         trial = self.trial
         summary = trial.summary
+        if self.rejected:
+            # Not a reason to fail the trial (we ignored them), but the operator should know.
+            self.get_logger().warning('rejected unreadable messages: ' + ', '.join(
+                f'{topic} {n}' for topic, n in sorted(self.rejected.items())))
         if trial.failed_step is not None and trial.failed_step.value == 'check_boards' \
                 and self._check_missing:
             summary.failure += ' (missing: ' + ', '.join(self._check_missing) + ')'
