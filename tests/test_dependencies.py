@@ -35,7 +35,7 @@ ROS_FREE_PACKAGES = ('sgi_dem', 'sgi_analysis')
 # The package layers of docs/architecture.md, bottom first.
 LAYERS = (
     ('sgi_common',),
-    ('sgi_dem', 'sgi_recording', 'sgi_analysis', 'sgi_bridge', 'sgi_control'),
+    ('sgi_dem', 'sgi_recording', 'sgi_analysis', 'sgi_bridge', 'sgi_control', 'sgi_bringup'),
     ('sgi_release',),
     ('sgi_sim',),
 )

@@ -13,7 +13,7 @@ from fixtures.processes import executable
 import pytest
 
 TOP = Path(__file__).resolve().parents[1]
-PACKAGES = ['sgi_analysis', 'sgi_bridge', 'sgi_common', 'sgi_control', 'sgi_dem',
+PACKAGES = ['sgi_analysis', 'sgi_bridge', 'sgi_bringup', 'sgi_common', 'sgi_control', 'sgi_dem',
             'sgi_recording', 'sgi_release', 'sgi_sim']
 # Files allowed to import rclpy or message packages: the nodes and the conversion layers,
 # and sgi_common's ROS layer (the package sgi_common.ros).
