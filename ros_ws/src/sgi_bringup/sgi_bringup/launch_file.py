@@ -127,7 +127,8 @@ def read_launch_file(path: Path, args: Mapping[str, str] | None = None,
 
     ``env``: the environment for ``$(env ...)`` and the package prefixes (default: this
     process's). An unknown argument, a missing required one, an element, attribute or
-    substitution this reader does not know raise :class:`LaunchFileError`.
+    substitution this reader does not know, and a node whose executable is not installed,
+    raise :class:`LaunchFileError`.
     """
     env = dict(os.environ if env is None else env)
     try:
@@ -293,6 +294,8 @@ class _Reader:
             else:
                 raise LaunchFileError(f'{self.where(child)} is not allowed in <node>')
         args = tuple(self.attr(element, 'args', '').split())
-        return NodeLaunch(package, executable, name, namespace, tuple(files), tuple(params),
-                          tuple(remaps), args, dict(env), self.flag(element, 'respawn', False),
-                          delay_s)
+        launch = NodeLaunch(package, executable, name, namespace, tuple(files), tuple(params),
+                            tuple(remaps), args, dict(env), self.flag(element, 'respawn', False),
+                            delay_s)
+        launch.executable_path({**self.env, **env})  # an uninstalled one is refused here
+        return launch
