@@ -117,3 +117,137 @@ def test_rejects_bad_configuration_and_unsynced_use():
     with pytest.raises(RuntimeError, match='no sync point'):
         sync.stamp_ns(1)
     assert not sync.add_exchange(10, 5, 1)
+
+
+def _loaded_host_exchanges(sync, seconds=30.0, period_s=0.1, seed=2, drift_ppm=50.0):
+    """A loaded host: EVERY exchange is delayed 3-30 ms on one leg, four times in five on
+    the way back (the bridge's thread waits for a core once the reply is in), so every
+    round trip's midpoint is off by >= 1.5 ms, mostly early; the device read is exact."""
+    rng = np.random.default_rng(seed)
+    rate = 1 + drift_ppm * 1e-6
+    t = 5_000_000_000
+    for _ in range(int(seconds / period_s)):
+        t += int(period_s * 1e9)
+        delay = 3e6 + rng.exponential(5e6)
+        out_leg, back_leg = (150_000 + delay, 150_000) if rng.random() < 0.2 else (
+            150_000, 150_000 + delay)
+        read = t + int(out_leg)
+        sync.add_exchange(t, int(read + back_leg), int((read - 5_000_000_000) * rate / 1000))
+    return lambda host_ns: int((host_ns - 5_000_000_000) * rate / 1000), t
+
+
+def test_delayed_exchanges_do_not_pull_the_offset():
+    # The weighted midpoint average (the fit before the interval intersection) is pulled
+    # by the mean asymmetry here: p99 ~2.6 ms; the intersection of the exchanges'
+    # intervals is bounded by the prompt leg of each.
+    sync = ClockSync(window_s=1.0, max_windows=30)
+    device_us_at, t_end = _loaded_host_exchanges(sync)
+    errors = [abs(sync.device_us_to_host_ns(device_us_at(h)) - h)
+              for h in range(t_end - 2_000_000_000, t_end, 1_000_000)]
+    assert np.percentile(errors, 99) < 0.5e6, np.percentile(errors, 99)
+    assert sync.estimate.uncertainty_s < 0.5e-3
+
+
+def test_one_late_exchange_moves_no_stamp():
+    sync = ClockSync(window_s=0.5)
+    t = 1_000_000_000
+    for k in range(40):  # prompt exchanges: 200 us round trips, device = host - 1 s
+        host = t + k * 100_000_000
+        sync.add_exchange(host, host + 200_000, (host + 100_000) // 1000 - 1_000_000)
+    before = sync.device_us_to_host_ns(4_000_000)
+    # A reply delayed 40 ms in the next window (its device read was prompt).
+    host = t + 40 * 100_000_000
+    assert sync.add_exchange(host, host + 40_000_000, (host + 100_000) // 1000 - 1_000_000)
+    assert abs(sync.device_us_to_host_ns(4_000_000) - before) < 20_000
+
+
+def test_host_clock_maps_monotonic_to_ros_once_and_reports_a_wall_step():
+    from sgi_bridge.clock_sync import HostClock
+
+    mono = [1_000_000_000]
+    step = [0]
+
+    def monotonic_ns():
+        mono[0] += 1_000  # every read takes 1 us
+        return mono[0]
+
+    def wall_ns():
+        return HOST_START_NS + mono[0] + step[0]
+
+    clock = HostClock(monotonic_ns, wall_ns)
+    offset = clock.anchor()
+    assert abs(offset - HOST_START_NS) <= 1_000
+    stamps = [clock.to_ros_ns(1_000_000_000 + k * 2_000_000) for k in range(10)]
+    for jump in (1_000_000_000, -1_000_000_000):  # NTP steps +1 s, then back by 1 s
+        step[0] = jump
+        assert abs(clock.wall_step_ns() - jump) <= 2_000
+        assert clock.offset_ns == offset
+    stamps += [clock.to_ros_ns(1_000_000_000 + k * 2_000_000) for k in range(10, 20)]
+    assert np.all(np.diff(stamps) == 2_000_000)
+
+
+class _Sink:
+    def __init__(self):
+        self.stamps: list[tuple[int, int]] = []  # (seq, stamp_ns)
+        self.boot_id = None
+
+    def publish_samples(self, samples, stamps_ns, scale, boot_id):
+        self.boot_id = boot_id
+        self.stamps.extend((s.seq, st) for s, st in zip(samples, stamps_ns, strict=True))
+
+    def publish_state(self, battery_v, pump_duty):
+        pass
+
+    def publish_triggered(self, record):
+        pass
+
+    def publish_gyro_bias(self, record):
+        pass
+
+    def log(self, level, text):
+        pass
+
+
+@pytest.mark.parametrize('jump_s', [1.0, -1.0])
+def test_bridge_stamps_keep_their_spacing_across_a_wall_clock_step(jump_s):
+    # The worker with a wall clock that steps mid-stream (as NTP does) against the real
+    # HTTP emulator: the sync exchanges are timed on the monotonic clock, the stamps keep
+    # the offset taken at start. With the wall clock in the fit (before), stamps after a
+    # +1 s step moved 1 s and after a -1 s step were nudged 1 ns apart.
+    import time
+
+    from fixtures.processes import wait_until
+    from sgi_bridge.bridge_config import BridgeConfig
+    from sgi_bridge.bridge_worker import BridgeWorker
+    from sgi_bridge.clock_sync import HostClock
+    from sgi_bridge.emulator import IntruderEmulator, IntruderEmulatorConfig
+
+    step = [0]
+    clock = HostClock(time.monotonic_ns, lambda: time.time_ns() + step[0])
+    emulator = IntruderEmulator(IntruderEmulatorConfig(rate_hz=500, seed=7, drift_ppm=30.0,
+                                                       loop_jitter=True)).start()
+    sink = _Sink()
+    worker = BridgeWorker(BridgeConfig.from_parameters({'device_url': emulator.url}), sink,
+                          host_clock=clock)
+    worker.start()
+    try:
+        assert wait_until(lambda: len(sink.stamps) > 1500, 30)
+        step[0] = int(jump_s * 1e9)
+        n = len(sink.stamps)
+        assert wait_until(lambda: len(sink.stamps) > n + 1500, 30)
+        seqs = [s for s, _ in sink.stamps]
+        stamps = np.array([st for _, st in sink.stamps])
+        truth = np.array([emulator.true_sample_time_ns(s, sink.boot_id) for s in seqs])
+    finally:
+        worker.stop()
+        emulator.stop()
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert np.all(np.diff(stamps) > 0) and worker.clock.nudged_stamps == 0
+    # Continuous across the step: every spacing is the true one (the fit settles within
+    # the first second; 2 shared cores make a loose bound).
+    spacing_error = np.abs(np.diff(stamps) - np.diff(truth))[500:]
+    assert spacing_error.max() < 2e6, spacing_error.max()
+    error_after = np.abs(stamps - truth)[n:]
+    assert np.percentile(error_after, 99) < 2e6
+    assert abs(worker.host_clock.wall_step_ns() - jump_s * 1e9) < 5e6
+    assert 'stepped' in worker.snapshot().message

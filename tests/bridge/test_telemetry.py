@@ -118,9 +118,53 @@ def test_wrong_column_set_rejects_the_whole_batch_and_reordered_columns_work():
 def test_t_us_that_disagrees_with_seq_is_rejected():
     v = TelemetryValidator(sample_period_us=PERIOD_US)
     bad = row(3)
-    bad[1] = (bad[1] + 10 * PERIOD_US) % 2**32
+    bad[1] = (bad[1] + 500 * PERIOD_US) % 2**32  # 1 s late: no loop delay explains it
     samples, rep = v.validate(batch([row(1), row(2), bad, row(4)]))
     assert [s.seq for s in samples] == [1, 2, 4] and rep.rejected == {TIME_INCONSISTENT: 1}
+    assert 'off the schedule' in rep.first_detail
+
+
+def test_a_jittered_board_loses_no_sample_across_the_wrap():
+    # The read times the intruder emulator's jittered loop gives (contract 1.1): spacings
+    # from 80 us to ~20 ms; the old rule (a step more than half a period off) refused about
+    # a fifth of such rows as time_inconsistent.
+    import numpy as np
+    from sgi_bridge.emulator.faults import LoopJitter, LoopSchedule
+
+    schedule = LoopSchedule(LoopJitter(), PERIOD_US, np.random.default_rng(4))
+    t0 = 2**32 - 10_000_000
+    rows = []
+    for seq in range(20_000):
+        r = row(seq)
+        r[1] = (t0 + schedule.read_us(seq)) % 2**32
+        rows.append(r)
+    spacings = np.diff([schedule.read_us(s) for s in range(20_000)])
+    assert spacings.min() < PERIOD_US / 2 and spacings.max() > 5 * PERIOD_US
+    v = TelemetryValidator(sample_period_us=PERIOD_US)
+    accepted = 0
+    for k in range(0, len(rows), 256):
+        samples, rep = v.validate(batch(rows[k:k + 256]))
+        assert rep.rejected_total == 0, rep
+        accepted += len(samples)
+    assert accepted == 20_000 and samples[-1].device_us > 2**32
+
+
+def test_rows_early_against_the_schedule_are_rejected_one_odd_anchor_does_not_block():
+    v = TelemetryValidator(sample_period_us=PERIOD_US)
+    early = row(100)
+    early[1] = row(5)[1] + 1  # seq 100 only a few ms after seq 0: 190 ms early
+    samples, rep = v.validate(batch([row(0), row(1), early]))
+    assert [s.seq for s in samples] == [0, 1] and rep.rejected == {TIME_INCONSISTENT: 1}
+    # A corrupt first t_us (+1 s) becomes the reference: the rows after it are refused
+    # until REANCHOR_AFTER of them in a row say it was the odd one, then the stream goes on.
+    from sgi_bridge.telemetry import REANCHOR_AFTER, TIME_NOT_INCREASING
+
+    v = TelemetryValidator(sample_period_us=PERIOD_US)
+    odd = row(0)
+    odd[1] += 1_000_000
+    samples, rep = v.validate(batch([odd] + [row(s) for s in range(1, 40)]))
+    assert rep.rejected == {TIME_NOT_INCREASING: REANCHOR_AFTER}
+    assert [s.seq for s in samples] == [0] + list(range(REANCHOR_AFTER + 1, 40))
 
 
 def test_counts_to_si():

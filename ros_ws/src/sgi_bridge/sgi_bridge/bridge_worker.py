@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass
 import math
 import threading
@@ -19,11 +20,11 @@ import time
 import traceback
 from typing import Protocol
 
-from sgi_common.firmware.wire import IntruderInfo, Triggered
+from sgi_common.firmware.wire import SAMPLES_MAX_LIMIT, IntruderInfo, SampleBatch, Triggered
 
 from sgi_bridge import errors
 from sgi_bridge.bridge_config import BridgeConfig
-from sgi_bridge.clock_sync import ClockSync
+from sgi_bridge.clock_sync import ClockSync, HostClock
 from sgi_bridge.firmware_client import IntruderClient
 from sgi_bridge.link_state import LinkMonitor, LinkState, ThrottledReporter
 from sgi_bridge.telemetry import ImuSample, ImuScale, TelemetryValidator
@@ -33,6 +34,12 @@ BATTERY_WARN_V = 7.0
 #: Sync exchanges done every SYNC_BURST_PERIOD_S after start or a reboot of the board.
 SYNC_BURST = 25
 SYNC_BURST_PERIOD_S = 0.01
+#: Samples are fetched (and stamped) only once this many sync exchanges of the boot exist:
+#: the backlog of the ring is held until the fit rests on more than one exchange.
+MIN_SYNC_POINTS_TO_STAMP = 5
+#: A wall-clock step (NTP, an operator) larger than this since the bridge started is a
+#: diagnostics warning: the stamps keep the offset taken at start, s.
+WALL_STEP_WARN_S = 0.05
 
 
 class BridgeSink(Protocol):
@@ -63,15 +70,22 @@ class BridgeWorker:
     """Poll the intruder board in a thread and feed a :class:`BridgeSink`."""
 
     def __init__(self, config: BridgeConfig, sink: BridgeSink,
-                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+                 host_clock: HostClock | None = None) -> None:
+        """``host_clock``: the exchanges are timed on its monotonic clock and stamps mapped
+        to ROS time with the offset it takes here, once for this bridge session (so a step
+        of the wall clock mid-trial moves no stamp; diagnostics report the step)."""
         self.config = config  # replaced (atomically) by the node when parameters change
         self._sink = sink
-        self._clock_ns = clock_ns
+        self.host_clock = host_clock if host_clock is not None else HostClock()
+        self.host_clock.anchor()
+        #: Now on the stamps' time scale (ROS time as of the anchor), ns.
+        self._clock_ns: Callable[[], int] = self.host_clock.now_ros_ns
+        monotonic_ns = self.host_clock.monotonic_ns
         token = config.token or None
         self._poll_client = IntruderClient(config.device_url, token, config.request_timeout_s,
-                                           clock_ns=clock_ns)
+                                           clock_ns=monotonic_ns)
         self._command_client = IntruderClient(config.device_url, token,
-                                              config.request_timeout_s, clock_ns=clock_ns)
+                                              config.request_timeout_s, clock_ns=monotonic_ns)
         self._commands = ThreadPoolExecutor(max_workers=1, thread_name_prefix='sgi-command')
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='sgi-bridge-poll', daemon=True)
@@ -88,6 +102,9 @@ class BridgeWorker:
         self._scale: ImuScale | None = None
         self._sync_boot_id: str | None = None
         self._last_triggered: Triggered | None = None
+        #: The next /samples without ``after`` asks for the newest (after a 409), not the
+        #: oldest buffered.
+        self._from_newest = False
         self._last_pump_duty: float | None = None
         self._battery_v: float | None = None
         # Counters (read by diagnostics under the lock).
@@ -151,7 +168,13 @@ class BridgeWorker:
                     period = (config.sync_period_s if self.clock.sync_points >= SYNC_BURST
                               else min(config.sync_period_s, SYNC_BURST_PERIOD_S))
                     next_sync_s = now_s + period
-                full = self._poll(config)
+                if self.clock.sync_points >= MIN_SYNC_POINTS_TO_STAMP:
+                    full = self._poll(config)
+                else:
+                    # The ring keeps the samples meanwhile: fetch them once the fit has a
+                    # few exchanges (a burst, SYNC_BURST_PERIOD_S apart).
+                    full = True
+                    self._stop.wait(max(next_sync_s - time.monotonic(), 0.0))
             except errors.ConflictError as exc:
                 # 409 on /samples: ``after`` is ahead of the board's newest seq.
                 self._on_after_ahead(exc)
@@ -208,11 +231,15 @@ class BridgeWorker:
         after = self.validator.last_seq
         if self.validator.boot_id != self._sync_boot_id:
             after = None
-        batch = self._poll_client.samples(after=after,
-                                          max_samples=config.max_samples_per_request)
-        exchange = self._poll_client.last_exchange
-        with self._lock:
-            self.round_trips_ms.append(exchange.round_trip_ns * 1e-6)
+        if after is None and not self._from_newest:
+            batch = self._oldest_batch(config)
+        else:
+            batch = self._poll_client.samples(after=after,
+                                              max_samples=config.max_samples_per_request)
+            self._from_newest = False
+            with self._lock:
+                self.round_trips_ms.append(self._poll_client.last_exchange.round_trip_ns
+                                           * 1e-6)
         if batch.boot_id != self._sync_boot_id:
             # Rebooted between the last /info and this reply: stamp nothing until the clock
             # of the new boot is synced (the next loop turn syncs first).
@@ -239,7 +266,8 @@ class BridgeWorker:
             if line:
                 self._sink.log('warn', line)
         if samples:
-            stamps = [self.clock.stamp_ns(s.device_us) for s in samples]
+            to_ros = self.host_clock.offset_ns
+            stamps = [self.clock.stamp_ns(s.device_us) + to_ros for s in samples]
             self._sink.publish_samples(samples, stamps, self._scale, batch.boot_id)
             self._last_new_sample_s = now_s
         with self._lock:
@@ -255,6 +283,39 @@ class BridgeWorker:
         self._handle_triggered(batch.triggered)
         return len(batch.rows) >= config.max_samples_per_request
 
+    def _oldest_batch(self, config: BridgeConfig) -> SampleBatch:
+        """The first reply of a boot (or of the session): from the OLDEST buffered sample.
+
+        ``/samples`` without ``after`` gives the newest samples, which would lose the
+        seconds the ring still holds (at start-up, after a reboot). Asked first without
+        ``after`` at the contract's maximum: a reply that is not full, or that starts at
+        seq 0, is the whole ring (seq 0 included, which no ``after`` can ask for);
+        otherwise the ring may hold older ones and ``after=0`` returns them from the
+        oldest buffered. Samples overwritten before this session's first request are not
+        losses of the bridge: their ``dropped`` is logged, not counted.
+        """
+        batch = self._poll_client.samples(after=None, max_samples=SAMPLES_MAX_LIMIT)
+        self._note_round_trip()
+        rows = batch.rows if isinstance(batch.rows, list) else []
+        oldest_seq = batch.last_seq - len(rows) + 1
+        if len(rows) >= SAMPLES_MAX_LIMIT and oldest_seq > 0:
+            older = self._poll_client.samples(after=0,
+                                              max_samples=config.max_samples_per_request)
+            self._note_round_trip()
+            if older.boot_id == batch.boot_id:
+                batch = older
+        if self.published == 0 and self.reboots == 0 and batch.dropped:
+            self._sink.log('info', f'started at the oldest sample the board still buffers '
+                           f'(seq {batch.last_seq - len(batch.rows) + 1}); {batch.dropped} '
+                           'older sample(s) of this boot were overwritten before the bridge '
+                           'started')
+            batch = dataclasses.replace(batch, dropped=0)
+        return batch
+
+    def _note_round_trip(self) -> None:
+        with self._lock:
+            self.round_trips_ms.append(self._poll_client.last_exchange.round_trip_ns * 1e-6)
+
     def _on_after_ahead(self, exc: errors.ConflictError) -> None:
         if exc.boot_id is not None and exc.boot_id != self.validator.boot_id:
             pass  # rebooted: the /info sync that follows logs it and resets the position
@@ -262,6 +323,8 @@ class BridgeWorker:
             self._sink.log('warn', f'board says after={self.validator.last_seq} is ahead of '
                            'its newest sample without a reboot; restarting from its newest')
             self.validator.forget_position()
+            # From the newest: starting from the oldest would publish samples again.
+            self._from_newest = True
 
     def _count_reboot(self, boot_id: str) -> None:
         with self._lock:
@@ -276,7 +339,8 @@ class BridgeWorker:
         if triggered is None:
             return
         device_us = self.validator.unwrapper.unwrap(triggered.t_us, commit=False)
-        stamp_ns = self.clock.device_us_to_host_ns(device_us) if self.clock.synced else None
+        stamp_ns = (self.host_clock.to_ros_ns(self.clock.device_us_to_host_ns(device_us))
+                    if self.clock.synced else None)
         self._sink.publish_triggered({'seq': triggered.seq, 't_us': triggered.t_us,
                                       'stamp_ns': stamp_ns, 'boot_id': self._sync_boot_id})
 
@@ -369,6 +433,9 @@ class BridgeWorker:
         values['clock drift ppm'] = f'{est.device_drift_ppm:.2f}' if est else 'n/a'
         values['clock uncertainty ms'] = f'{est.uncertainty_s * 1e3:.3f}' if est else 'n/a'
         values['stamps nudged'] = str(self.clock.nudged_stamps)
+        values['clock sync inconsistent exchanges'] = str(self.clock.inconsistent_sync_points)
+        wall_step_s = self.host_clock.wall_step_ns() * 1e-9
+        values['wall clock step since start s'] = f'{wall_step_s:.6f}'
         values['firmware version'] = info.fw if info else 'n/a'
         values['boot_id'] = info.boot_id if info else 'n/a'
         values['device'] = self.config.device_url
@@ -393,6 +460,11 @@ class BridgeWorker:
             if n > 0:
                 level = 'ERROR' if level == 'ERROR' else 'WARN'
                 problems.append(f'{n} {what} since last report')
+        if abs(wall_step_s) > WALL_STEP_WARN_S:
+            level = 'ERROR' if level == 'ERROR' else 'WARN'
+            problems.append(f'host wall clock stepped {wall_step_s:+.3f} s since the bridge '
+                            'started; stamps keep the start offset (restart the bridge '
+                            'between trials to take the new one)')
         if self._battery_v is not None and self._battery_v < BATTERY_WARN_V:
             level = 'ERROR' if level == 'ERROR' else 'WARN'
             problems.append(f'battery low {self._battery_v:.2f} V')

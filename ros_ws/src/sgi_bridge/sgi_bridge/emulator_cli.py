@@ -41,7 +41,11 @@ _HELP = {
     'reboot_at_s': 'reboot once, this many seconds after start',
     'pause_samples_at_s': 'hold /samples requests from this time after start, s',
     'pause_samples_for_s': '... for this long, s (forces a ring overflow)',
-    'seed': 'seed of every random draw (noise, boot ids, faults)',
+    'seed': 'seed of every random draw (noise, boot ids, faults, loop jitter)',
+    'loop_jitter': "read each sample when a jittered firmware loop gets to it (contract "
+                   "1.1's t_us spacing: most within 0.5 ms of the period, ~1 %% of spacings "
+                   'beyond twice it after a stalled loop, then quick catch-up reads; every '
+                   'seq exists); off: exactly one period apart',
 }
 
 

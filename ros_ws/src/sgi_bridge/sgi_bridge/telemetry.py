@@ -2,10 +2,12 @@
 
 The firmware client hands over the rows exactly as received (JSON shape only). Here every
 row is checked against the contract - the column set, integer types, int16 counts, 32-bit
-``seq``/``t_us``, ``seq`` strictly increasing, device time increasing with it - and only
-clean rows become :class:`ImuSample`. A :class:`BatchReport` says what was rejected and why,
-how many samples were lost on the link (``seq`` gaps not explained by the ring's
-``dropped``) or in the ring, and whether the board rebooted. Nothing invalid passes.
+``seq``/``t_us``, ``seq`` strictly increasing, device time increasing with it and never
+further from the ``seq`` schedule than loop jitter explains (see
+:class:`TelemetryValidator`) - and only clean rows become :class:`ImuSample`. A
+:class:`BatchReport` says what was rejected and why, how many samples were lost on the link
+(``seq`` gaps not explained by the ring's ``dropped``) or in the ring, and whether the board
+rebooted. Nothing invalid passes.
 """
 
 from __future__ import annotations
@@ -27,6 +29,15 @@ UINT32_MAX = (1 << 32) - 1
 _TRACKED_GAP = 16
 _TRACKED_LOST = 1024
 _IDENTITY = list(range(len(EXPECTED_COLUMNS)))
+#: How late the firmware's loop may read a sample after its turn, us (contract 1.1: "rarely
+#: up to 20 ms"; more than twice that is no jitter).
+MAX_LOOP_DELAY_US = 50_000
+#: How far the board's mean sample rate may differ from ``rate_hz``, as a fraction of the
+#: time since the schedule's anchor (1000 ppm; crystals are within 50).
+RATE_TOLERANCE = 1e-3
+#: After this many ``time_inconsistent`` or ``time_not_increasing`` rows in a row, the
+#: reference (anchor or previous sample) is the one in doubt: the next row restarts it.
+REANCHOR_AFTER = 16
 
 # Rejection reasons (keys of BatchReport.rejected and of the diagnostics).
 MALFORMED_ROW = 'malformed_row'
@@ -96,16 +107,42 @@ def _is_int(value: object) -> bool:
 
 
 class TelemetryValidator:
-    """Stateful validator: remembers the last accepted ``seq`` and device time per boot."""
+    """Stateful validator: remembers the last accepted ``seq`` and device time per boot.
 
-    def __init__(self, sample_period_us: float | None = None) -> None:
-        """``sample_period_us``: the board's sample period (1e6 / rate_hz); when known, a
-        row whose ``t_us`` step disagrees with its ``seq`` step by more than half a period
-        (plus 0.1 % for drift) is rejected as ``time_inconsistent``."""
+    The time rule (contract 1.1: the firmware reads the IMU from a loop that Wi-Fi work
+    delays; spacings vary from well under a period to several periods, a late sample is
+    followed by quick ones, every ``seq`` exists). A jittered ``t_us`` is data. Rejected:
+
+    - ``time_not_increasing``: ``t_us`` (unwrapped) does not increase with ``seq``;
+    - ``time_inconsistent``: the row is further from the ``seq`` schedule than a loop delay
+      explains. The schedule is ``t(seq) = t_anchor + (seq - seq_anchor) * period``, its
+      anchor the accepted sample of this boot read earliest against it (the lower envelope:
+      the anchor moves whenever a sample comes earlier than scheduled, since loop delays
+      only ever make a read late). A row is consistent when its lateness
+      ``t_us - t(seq)`` lies within ``+-(MAX_LOOP_DELAY_US + RATE_TOLERANCE * elapsed)``
+      (the minus side: the anchor itself may have been read late).
+
+    After ``REANCHOR_AFTER`` rows in a row refused for their time, the reference is the
+    odd one (one corrupt ``t_us`` accepted as the anchor or previous sample): the next row
+    restarts the schedule, so one bad row never blocks the stream.
+    """
+
+    def __init__(self, sample_period_us: float | None = None,
+                 max_loop_delay_us: float = MAX_LOOP_DELAY_US) -> None:
+        """``sample_period_us``: the board's sample period (1e6 / rate_hz); the schedule
+        check runs only when it is known. ``max_loop_delay_us``: the latest a loop may read
+        a sample after its turn, us."""
+        if not (math.isfinite(max_loop_delay_us) and max_loop_delay_us > 0):
+            raise ValueError(f'max_loop_delay_us must be a positive number of us, got '
+                             f'{max_loop_delay_us!r}')
         self.sample_period_us = sample_period_us
+        self.max_loop_delay_us = float(max_loop_delay_us)
         self._boot_id: str | None = None
         self._last_seq: int | None = None
         self._last_device_us: int | None = None
+        # The schedule's anchor (seq, unwrapped device us) and the inconsistent-row streak.
+        self._anchor: tuple[int, int] | None = None
+        self._inconsistent_streak = 0
         self._rejected_since_accept = 0
         self._fresh_boot = False
         # Seqs of small gaps counted as lost: if one turns up late (out of order), it moves
@@ -135,6 +172,8 @@ class TelemetryValidator:
         self._boot_id = boot_id
         self._last_seq = None
         self._last_device_us = None
+        self._anchor = None
+        self._inconsistent_streak = 0
         self._rejected_since_accept = 0
         self._recently_lost.clear()
         # After a reboot the next accepted sample should be seq 0: count any gap before it.
@@ -146,6 +185,8 @@ class TelemetryValidator:
         """Forget the last ``seq`` (the board said ``after`` was ahead without rebooting)."""
         self._last_seq = None
         self._last_device_us = None
+        self._anchor = None
+        self._inconsistent_streak = 0
         self._fresh_boot = False
 
     def validate(self, batch: SampleBatchLike) -> tuple[list[ImuSample], BatchReport]:
@@ -185,14 +226,10 @@ class TelemetryValidator:
                         reason, detail = (TIME_NOT_INCREASING,
                                           f'seq {seq} t_us {t_us} not after the previous '
                                           'sample')
-                    elif self.sample_period_us:
-                        expected_us = (seq - self._last_seq) * self.sample_period_us
-                        step_us = device_us - self._last_device_us
-                        if abs(step_us - expected_us) > 0.5 * self.sample_period_us + (
-                                1e-3 * expected_us):
-                            reason, detail = (TIME_INCONSISTENT,
-                                              f'seq {seq} t_us {t_us}: {step_us} us after '
-                                              f'seq {self._last_seq}, expected ~{expected_us:.0f}')
+                        if self._odd_reference():
+                            reason = None
+                    elif self.sample_period_us and self._anchor is not None:
+                        reason, detail = self._check_schedule(seq, t_us, device_us)
             if reason is not None:
                 report.rejected[reason] += 1
                 if not report.first_detail:
@@ -217,12 +254,43 @@ class TelemetryValidator:
                         del self._recently_lost[next(iter(self._recently_lost))]
             self._rejected_since_accept = 0
             self._fresh_boot = False
+            self._inconsistent_streak = 0
+            if self._anchor is None or self._lateness_us(seq, device_us) < 0:
+                self._anchor = (seq, device_us)
             self._unwrapper.unwrap(t_us)
             self._last_seq = seq
             self._last_device_us = device_us
             accepted.append(ImuSample(seq, device_us, t_us, *values[2:]))
         report.accepted = len(accepted)
         return accepted, report
+
+    def _lateness_us(self, seq: int, device_us: int) -> float:
+        """How much later than the schedule ``seq`` was read, us (0 without a period)."""
+        if self._anchor is None or not self.sample_period_us:
+            return 0.0
+        anchor_seq, anchor_us = self._anchor
+        return device_us - anchor_us - (seq - anchor_seq) * self.sample_period_us
+
+    def _odd_reference(self) -> bool:
+        """Count a row refused for its time; True when REANCHOR_AFTER of them came in a row:
+        then the reference (the anchor or the previous sample) is the odd one and this row
+        restarts the schedule."""
+        self._inconsistent_streak += 1
+        if self._inconsistent_streak <= REANCHOR_AFTER:
+            return False
+        self._anchor = None
+        self._inconsistent_streak = 0
+        return True
+
+    def _check_schedule(self, seq: int, t_us: int, device_us: int) -> tuple[str | None, str]:
+        lateness = self._lateness_us(seq, device_us)
+        anchor_seq, anchor_us = self._anchor
+        allowed = self.max_loop_delay_us + RATE_TOLERANCE * abs(device_us - anchor_us)
+        if abs(lateness) <= allowed or self._odd_reference():
+            return None, ''
+        return TIME_INCONSISTENT, (f'seq {seq} t_us {t_us} is {lateness / 1000:+.1f} ms off '
+                                   f'the schedule of seq {anchor_seq} (allowed '
+                                   f'+-{allowed / 1000:.1f} ms of loop delay)')
 
     @staticmethod
     def _check_row(row: object, index: list[int]) -> tuple[str | None, str, list[int]]:

@@ -1,14 +1,16 @@
-"""Fault knobs of the emulators, switchable at run time.
+"""Fault knobs of the emulators, switchable at run time, and the intruder's loop timing.
 
 :class:`TransportFaults` act on whole HTTP exchanges (both boards); :class:`RowFaults` act on
 the rows of an intruder ``/samples`` reply (the ring itself stays intact, only the reply is
 damaged). Probabilities are per request (transport) or per row (rows), in [0, 1].
 Assign attributes directly (``emulator.faults.drop_probability = 0.2``) or use
-:meth:`update`, which validates.
+:meth:`update`, which validates. :class:`LoopJitter` is not a fault: it is when a real
+board's loop reads each sample (contract 1.1), and :class:`LoopSchedule` draws those times.
 """
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, fields
 import math
 
@@ -143,3 +145,81 @@ class RowFaults(_Knobs):
                 if rng.random() < self.out_of_order_probability:
                     out[i], out[i + 1] = out[i + 1], out[i]
         return out
+
+
+@dataclass
+class LoopJitter(_Knobs):
+    """When the intruder firmware's loop reads each sample (contract 1.1's timing).
+
+    Every read comes a little after its turn (uniform in ``[0, spread_us]``); with
+    ``stall_probability`` per sample, Wi-Fi/HTTP work stalls the loop at that sample's turn
+    for ``stall_min_ms`` + an exponential of mean ``stall_mean_ms`` (at most
+    ``stall_max_ms``); the samples whose turn passed meanwhile are then read
+    ``catch_up_us`` apart until the loop is back on time. No sample is skipped. The defaults
+    give at 500 Hz: most spacings within 0.5 ms of 2 ms, about 1 % beyond 4 ms, none beyond
+    ~22 ms.
+    """
+
+    spread_us: float = 400.0
+    stall_probability: float = 0.01
+    stall_min_ms: float = 2.5
+    stall_mean_ms: float = 2.5
+    stall_max_ms: float = 20.0
+    catch_up_us: float = 80.0
+
+    def validate(self) -> None:
+        for name in ('spread_us', 'stall_min_ms', 'stall_mean_ms', 'stall_max_ms'):
+            _check_non_negative(name, getattr(self, name))
+        _check_probability('stall_probability', self.stall_probability)
+        if self.stall_max_ms < self.stall_min_ms:
+            raise ConfigValueError('stall_max_ms', self.stall_max_ms,
+                                   f'must be >= stall_min_ms ({self.stall_min_ms})')
+        if not (isinstance(self.catch_up_us, (int, float)) and math.isfinite(self.catch_up_us)
+                and self.catch_up_us >= 1.0):
+            raise ConfigValueError('catch_up_us', self.catch_up_us,
+                                   'must be >= 1 us (each read takes time)')
+
+
+class LoopSchedule:
+    """Read times of seq 0, 1, 2, ... of one boot under a :class:`LoopJitter`, seeded.
+
+    ``read_us(seq)`` is device microseconds after boot; drawn once, in seq order, and kept
+    (4 bytes per sample), so the ground truth of any earlier seq can be asked again.
+    """
+
+    _CHUNK = 4096
+
+    def __init__(self, jitter: LoopJitter, period_us: int, rng: np.random.Generator) -> None:
+        jitter.validate()
+        self._jitter = jitter
+        self._period_us = int(period_us)
+        self._rng = rng
+        self._reads = array('q')
+        self._busy_until_us = -math.inf
+
+    def read_us(self, seq: int) -> int:
+        """When the loop read sample ``seq``, device us after boot (>= its turn)."""
+        if seq < 0:
+            raise ConfigValueError('seq', seq, 'must be >= 0')
+        while len(self._reads) <= seq:
+            self._extend()
+        return self._reads[seq]
+
+    def _extend(self) -> None:
+        j, period = self._jitter, self._period_us
+        n = self._CHUNK
+        spread = self._rng.uniform(0.0, j.spread_us, n)
+        stalls = self._rng.random(n) < j.stall_probability
+        lengths = np.minimum(j.stall_min_ms + self._rng.exponential(j.stall_mean_ms, n),
+                             j.stall_max_ms) * 1000.0
+        last = self._reads[-1] if self._reads else -math.inf
+        busy = self._busy_until_us
+        first = len(self._reads)
+        for k in range(n):
+            turn = (first + k) * period
+            if stalls[k]:
+                busy = max(busy, turn + lengths[k])
+            read = max(turn + spread[k], busy, last + j.catch_up_us)
+            last = math.ceil(read)
+            self._reads.append(last)
+        self._busy_until_us = busy

@@ -3,17 +3,22 @@
 The board's rules (ring, bias, calibration, pump and its lease, autonomous mode and its
 inflation limit, battery cut-off, the ``t_us`` wrap) are those of the one pure model,
 :class:`sgi_common.firmware.intruder.IntruderFirmware`; this module gives it a clock, an IMU
-and HTTP. Samples are generated at exactly ``rate_hz`` of the DEVICE clock, which runs at
-(1 + drift_ppm * 1e-6) times host time; each sample's host time is known (ground truth for
-the bridge's time stamping). Generation is lazy (up to "now" on every request) and also
-driven by a background thread at ~200 Hz, so the autonomous mode, the pump lease, the
-battery and the ring overflow happen in time even when nobody polls. Fault injection
-(transport, rows, reboots, paused replies) stays here, outside the model.
+and HTTP. Samples are due at exactly ``rate_hz`` of the DEVICE clock, which runs at
+(1 + drift_ppm * 1e-6) times host time; with ``loop_jitter`` each is read when a jittered
+firmware loop gets to it (contract 1.1's timing statement, :class:`LoopJitter`: a little
+late, now and then a stalled loop and quick catch-up reads; every seq exists), without it
+exactly on its turn (off by default: tests of other behaviour keep a regular clock). Each
+sample's host time is known either way (ground truth for the bridge's time stamping).
+Generation is lazy (up to "now" on every request) and also driven by a background thread
+at ~200 Hz, so the autonomous mode, the pump lease, the battery and the ring overflow happen
+in time even when nobody polls. Fault injection (transport, rows, reboots, paused replies)
+stays here, outside the model.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+import dataclasses
 from dataclasses import dataclass, field
 import http.client
 import json
@@ -35,7 +40,7 @@ from sgi_common.firmware.intruder import (
 from sgi_common.firmware.mpu6050 import Mpu6050Model
 from sgi_common.firmware.wire import API_PREFIX, BUFFER_LEN, FW_INTRUDER, RATES_HZ, U32_MODULUS
 
-from sgi_bridge.emulator.faults import RowFaults, TransportFaults
+from sgi_bridge.emulator.faults import LoopJitter, LoopSchedule, RowFaults, TransportFaults
 from sgi_bridge.emulator.http_server import (
     JsonHttpServer,
     Reply,
@@ -100,8 +105,12 @@ class IntruderEmulatorConfig:
     max_connections: int = 4
     idle_timeout_s: float = 2.0
     tick_s: float = 0.005
+    #: Read each sample when a jittered firmware loop gets to it (contract 1.1 timing).
+    loop_jitter: bool = False
     transport: TransportFaults = field(default_factory=TransportFaults)
     rows: RowFaults = field(default_factory=RowFaults)
+    #: The loop's timing when ``loop_jitter`` is on.
+    jitter: LoopJitter = field(default_factory=LoopJitter)
 
     def validate(self) -> None:
         if self.rate_hz not in RATES_HZ:
@@ -127,6 +136,7 @@ class IntruderEmulatorConfig:
             raise ConfigValueError('token', '<empty>', 'use None for no token')
         self.transport.validate()
         self.rows.validate()
+        self.jitter.validate()
 
 
 @dataclass(frozen=True)
@@ -134,6 +144,8 @@ class _Boot:
     boot_id: str
     host_ns: int
     t_us_start: int
+    #: When each seq is read (None: exactly on its turn).
+    schedule: LoopSchedule | None = None
 
 
 class IntruderEmulator:
@@ -156,6 +168,8 @@ class IntruderEmulator:
         self._clock_ns = clock_ns
         seed_seq = np.random.SeedSequence(config.seed)
         imu_seed, boot_seed, fault_seed, row_seed = seed_seq.spawn(4)
+        # Spawned after the others so their draws are those of an emulator without jitter.
+        self._jitter_seed = seed_seq.spawn(1)[0]
         self._boot_rng = np.random.default_rng(boot_seed)
         self._row_rng = np.random.default_rng(row_seed)
         self.mpu = Mpu6050Model(config.rate_hz, config.gyro_fs_dps, config.accel_fs_g,
@@ -232,7 +246,7 @@ class IntruderEmulator:
             # Power-up is the first start, not the construction.
             with self._lock:
                 now = self._clock_ns()
-                self._boot = _Boot(self._boot.boot_id, now, self._boot.t_us_start)
+                self._boot = dataclasses.replace(self._boot, host_ns=now)
                 self._boots[self._boot.boot_id] = self._boot
                 self._battery_host_ns = self._start_host_ns = now
             self._ever_started = True
@@ -344,12 +358,18 @@ class IntruderEmulator:
         boot = self._boot if boot_id is None else self._boots.get(boot_id)
         if boot is None:
             raise ConfigValueError('boot_id', boot_id, 'unknown boot of this emulator')
-        return boot.host_ns + round(seq * self._period_us * 1000.0 / self._scale)
+        return boot.host_ns + round(self._read_us(boot, seq) * 1000.0 / self._scale)
 
     def sample_t_us(self, seq: int, boot_id: str | None = None) -> int:
         """Device ``t_us`` of sample ``seq`` (mod 2**32)."""
         boot = self._boot if boot_id is None else self._boots[boot_id]
-        return (boot.t_us_start + seq * self._period_us) % U32_MODULUS
+        return (boot.t_us_start + self._read_us(boot, seq)) % U32_MODULUS
+
+    def _read_us(self, boot: _Boot, seq: int) -> int:
+        """Device us after ``boot`` at which sample ``seq`` is read."""
+        if boot.schedule is None:
+            return seq * self._period_us
+        return boot.schedule.read_us(seq)
 
     def device_t_us(self, host_ns: int | None = None) -> int:
         """The board's ``micros()`` at host time ``host_ns`` (default now), mod 2**32."""
@@ -397,7 +417,11 @@ class IntruderEmulator:
         boot_id = f'{int(self._boot_rng.integers(0, 2 ** 32)):08x}'
         while boot_id in self._boots:
             boot_id = f'{int(self._boot_rng.integers(0, 2 ** 32)):08x}'
-        boot = _Boot(boot_id, host_ns, int(t_us_start) % U32_MODULUS)
+        schedule = None
+        if self.config.loop_jitter:
+            schedule = LoopSchedule(self.config.jitter, self._period_us,
+                                    np.random.default_rng(self._jitter_seed.spawn(1)[0]))
+        boot = _Boot(boot_id, host_ns, int(t_us_start) % U32_MODULUS, schedule)
         self._boots[boot_id] = boot
         return boot
 
@@ -434,19 +458,20 @@ class IntruderEmulator:
                     boot = self._boot
                     elapsed_us = (now_ns - boot.host_ns) * self._scale / 1000.0
                     seq = self.firmware.next_seq
-                    if elapsed_us < 0 or int(elapsed_us // self._period_us) < seq:
+                    read_us = self._read_us(boot, seq)
+                    if elapsed_us < read_us:
                         return True
-                    host_ns = boot.host_ns + round(seq * self._period_us * 1000.0 / self._scale)
+                    host_ns = boot.host_ns + round(read_us * 1000.0 / self._scale)
                     t_s = self._t_since_release(host_ns)
                 omega, force = self.motion.sample(t_s)
                 accel, gyro_raw = self.mpu.counts(omega, force)
                 with self._lock:
                     if self._boot is boot and self.firmware.next_seq == seq:
-                        self._store(seq, boot, host_ns, t_s, accel, gyro_raw)
+                        self._store(seq, read_us, boot, host_ns, t_s, accel, gyro_raw)
         finally:
             self._gen_lock.release()
 
-    def _store(self, seq: int, boot: _Boot, host_ns: int, t_s: float | None,
+    def _store(self, seq: int, read_us: int, boot: _Boot, host_ns: int, t_s: float | None,
                accel: tuple[int, int, int], gyro_raw: tuple[int, int, int]) -> None:
         """One sample through the firmware, then motion and truth (call with ``_lock``)."""
         # The battery drains over host time (it is physics, not the device clock).
@@ -455,7 +480,7 @@ class IntruderEmulator:
             self._battery_host_ns = host_ns
         else:
             dt_s = 0.0
-        self.firmware.take_sample(seq * self._period_us, accel, gyro_raw, dt_s)
+        self.firmware.take_sample(read_us, accel, gyro_raw, dt_s)
         self._tell_motion_the_duty(t_s)
         if self._truth_file is not None:
             self._truth_lines.append(f'{boot.boot_id},{seq},{host_ns}\n')
@@ -556,8 +581,10 @@ class IntruderEmulator:
         return Reply(*status_body)
 
     def _route_info(self, request: Request) -> Reply:
+        self._advance(self._clock_ns(), timeout_s=ROUTE_GENERATION_WAIT_S)
+        # The board reads micros() while it serves the reply: after the emulator's own
+        # sample generation (which can take ms on a loaded host), not before it.
         now = self._clock_ns()
-        self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
             return self._reply(self.firmware.info(self._device_us(now)), now)
 
