@@ -87,3 +87,52 @@ def test_each_refusal_then_one_release_only(lab_graph):
     stopped = graph.trigger('recorder/stop')
     assert stopped.success, stopped.message
     assert len(releases.snapshot()) == 1
+
+
+def test_interlocks_are_read_only_and_count_only_their_owners_messages(lab_graph):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from sgi_common.ros.qos import QosKind, profile
+    from std_msgs.msg import String
+
+    graph = lab_graph(motion='rest', controller=False)
+    diagnostics = TopicLog(graph.ros, DiagnosticArray, '/diagnostics', 50)
+    node = graph.ros.node
+    # Switching an interlock off at run time is refused (fixed at start).
+    for name in ('require_recording', 'require_imu'):
+        result = graph.set_parameter('release_node', name, False)
+        assert not result.successful and 'read-only' in result.reason.lower(), result.reason
+    assert graph.trigger('magnet/hold').success
+    assert graph.trigger('calibrate_gyro').success
+    # A /diagnostics status named like the bridge's, with another boot_id, is no proof of
+    # origin: the calibration still counts (the boot_id comes from imu/time_reference).
+    fake_diag = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+    status = DiagnosticStatus(name='sgi_bridge: intruder board', values=[
+        KeyValue(key='boot_id', value='deadbeef')])
+    for _ in range(3):
+        fake_diag.publish(DiagnosticArray(status=[status]))
+    assert graph.trigger('recorder/start').success
+    diagnostics.messages.clear()
+    assert wait_until(lambda: diagnostic_value(diagnostics, DIAG, 'would_refuse') == '',
+                      timeout=10.0)
+
+    # A stray publisher on recorder/status (here: garbage and a fake "not recording"):
+    # releases are refused naming it, and counted.
+    stray = node.create_publisher(String, 'recorder/status', profile(QosKind.LATCHED))
+    stray.publish(String(data='{"recording": true, "bag": 5}'))
+    stray.publish(String(data='[]'))
+    text = ''
+    for _ in range(50):
+        text = refusal(graph.trigger('magnet/release'))
+        if 'foreign publisher' in text:
+            break
+    assert text.startswith('refused: foreign publisher on an input topic: recorder/status is '
+                           f'also published by /{node.get_name()}'), text
+    node.destroy_publisher(stray)
+    # Gone: the recorder's own next status counts again, the release goes ahead.
+    diagnostics.messages.clear()
+    assert wait_until(lambda: diagnostic_value(diagnostics, DIAG, 'would_refuse') == '',
+                      timeout=15.0)
+    assert int(diagnostic_value(diagnostics, DIAG, 'foreign_publisher_checks')) >= 1
+    released = graph.trigger('magnet/release')
+    assert released.success, released.message
+    assert graph.trigger('recorder/stop').success

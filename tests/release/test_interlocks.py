@@ -5,6 +5,7 @@ import json
 import pytest
 from sgi_release.errors import InterlockRefused, TrialConfigError
 from sgi_release.interlocks import (
+    FOREIGN,
     GYRO,
     IMU_SILENT,
     MAGNET,
@@ -13,6 +14,8 @@ from sgi_release.interlocks import (
     GyroBiasRecord,
     InterlockConfig,
     ReleaseInterlocks,
+    boot_id_of_time_reference,
+    foreign_publishers,
     parse_gyro_bias,
     parse_recorder_status,
 )
@@ -154,3 +157,25 @@ def test_parsers():
 def test_bad_timeouts_rejected(bad):
     with pytest.raises(TrialConfigError, match='imu_silence_timeout_s'):
         InterlockConfig(imu_silence_timeout_s=bad).validate()
+
+
+def test_a_foreign_publisher_refuses_and_its_topic_must_be_renewed_by_the_owner():
+    locks = ready()
+    locks.on_publishers('recorder/status', ['/test_node'])
+    assert kinds(locks) == [FOREIGN, RECORDER]
+    assert 'recorder/status is also published by /test_node' in str(locks.refusals(10 * S)[0])
+    locks.on_publishers('recorder/status', [])   # gone: the stray's "recording" is forgotten
+    assert kinds(locks) == [RECORDER]
+    locks.on_recorder_status(True, 10 * S)
+    assert kinds(locks) == [] and locks.foreign_seen == 1
+    locks.on_publishers('imu/data_raw', ['/bag_play'])
+    locks.on_publishers('imu/data_raw', [])
+    assert kinds(locks) == [IMU_SILENT]
+
+
+def test_owners_and_boot_ids_of_the_bridge_records():
+    assert foreign_publishers([('/', 'bridge_node'), ('/rig1', 'bag_play'), ('/', 'x')],
+                              ('bridge_node', 'sim_node')) == ['/rig1/bag_play', '/x']
+    assert boot_id_of_time_reference('5f3a9c1e:1234') == '5f3a9c1e'
+    for bad in ('', 'unknown:3', 'abc', 'abc:x', None):
+        assert boot_id_of_time_reference(bad) is None

@@ -13,4 +13,6 @@
     require_imu: true
     require_gyro_calibration: true
     require_recording: true
+    imu_publishers: [bridge_node, sim_node]
+    recorder_publishers: [recorder_node]
     diagnostics_period_s: 1.0

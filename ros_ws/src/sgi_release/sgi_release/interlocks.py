@@ -13,8 +13,11 @@ Decisions (documented in docs/interfaces.md, sgi_release section):
   hold commanded here marks "an intruder was hung for a new trial".
 - **Gyro calibrated for this trial** means: a ``gyro_bias`` record stamped *after* the last
   hold (the gyro is re-zeroed with the intruder at rest in the holder, before each
-  repetition, as the paper did), and, when the bridge reports the intruder's current boot_id
-  (its diagnostics), the record's boot_id equals it (a reboot clears the bias).
+  repetition, as the paper did), and, once the bridge has told the intruder's current
+  boot_id, the record's boot_id equals it (a reboot clears the bias). The current boot_id
+  comes from the bridge's own record, the ``source`` (``<boot_id>:<seq>``) of each
+  ``imu/time_reference`` sample, never from a ``/diagnostics`` status (any node can name a
+  status ``sgi_bridge...``).
 - **A trial is running** from a release until ``trial/end`` or the next hold. A release can
   never happen twice: after one, the magnet is not holding and the trial is running, and
   only a new hold (which ends the trial) makes a release possible again. This rule has no
@@ -22,6 +25,18 @@ Decisions (documented in docs/interfaces.md, sgi_release section):
 - **Recorder recording**: the last ``recorder/status`` says ``recording: true`` and is not
   older than ``recorder_status_timeout_s`` (the recorder republishes every 1 s, so a dead
   recorder's latched "true" does not count).
+- **Inputs from their owners only.** ``imu/data_raw``, ``imu/time_reference`` and
+  ``gyro_bias`` count only while every publisher on them is the bridge (``bridge_node``, or
+  ``sim_node`` in its place), ``recorder/status`` only while every publisher is
+  ``recorder_node`` (the node names are read-only parameters). The node checks the
+  publishers of each input topic (``get_publishers_info_by_topic``) at every release request
+  and every diagnostics period; while a foreign publisher is on one, a release is refused
+  naming it, each time counted, and what that topic told so far is forgotten (a stray's fake
+  "recording" or calibration must be renewed by the owner after it is gone). Node names are
+  not authenticated: this keeps a replayed bag, a ``ros2 topic pub`` or a test script off the
+  interlocks, not a process that names itself ``bridge_node`` (SROS2 would be needed).
+- **Read-only.** The switches and timeouts are fixed when the node starts: an interlock
+  cannot be switched off under a running rig.
 
 Times are integer nanoseconds of the node's clock.
 """
@@ -40,6 +55,7 @@ TRIAL_RUNNING = 'trial already running'
 IMU_SILENT = 'IMU silent'
 GYRO = 'gyro not calibrated for this trial'
 RECORDER = 'recorder not recording'
+FOREIGN = 'foreign publisher on an input topic'
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +96,23 @@ def parse_gyro_bias(text: str) -> GyroBiasRecord:
     return GyroBiasRecord(record.boot_id, record.stamp_ns)
 
 
+def boot_id_of_time_reference(source: str) -> str | None:
+    """The boot_id in an ``imu/time_reference`` ``source`` (``<boot_id>:<seq>``), or None."""
+    if not isinstance(source, str):
+        return None
+    boot_id, sep, seq = source.rpartition(':')
+    if not sep or not boot_id or not seq.isdigit() or boot_id in ('unknown', 'None', 'n/a'):
+        return None
+    return boot_id
+
+
+def foreign_publishers(publishers: list[tuple[str, str]], owners: tuple[str, ...] | list[str]
+                       ) -> list[str]:
+    """The ``namespace/name`` of every (namespace, node name) not named in ``owners``."""
+    allowed = set(owners)
+    return sorted(f'{ns.rstrip("/")}/{name}' for ns, name in publishers if name not in allowed)
+
+
 def parse_recorder_status(text: str) -> bool | None:
     """``recording`` from a ``recorder/status`` JSON; None if absent or unreadable."""
     try:
@@ -102,6 +135,36 @@ class ReleaseInterlocks:
         self._imu_boot_id: str | None = None
         self._recording: bool | None = None
         self._recorder_status_ns: int | None = None
+        self._foreign: dict[str, tuple[str, ...]] = {}  # input topic -> foreign publishers
+        self.foreign_seen = 0  # checks that found a foreign publisher
+
+    # Origins ------------------------------------------------------------------------------
+    def on_publishers(self, topic: str, foreign: list[str] | tuple[str, ...]) -> None:
+        """The publishers of input ``topic`` that are not its owner (empty: all are).
+
+        While there are some, what ``topic`` said is forgotten: after the stray is gone the
+        owner's next message (the IMU within ms, the recorder's status within 1 s, a new
+        calibration) counts again.
+        """
+        foreign = tuple(sorted(foreign))
+        if not foreign:
+            self._foreign.pop(topic, None)
+            return
+        self.foreign_seen += 1
+        self._foreign[topic] = foreign
+        name = topic.strip('/')
+        if name in ('imu/data_raw', 'imu/time_reference'):
+            self._last_imu_ns = None
+            self._imu_boot_id = None
+        elif name == 'gyro_bias':
+            self._gyro_bias = None
+        elif name == 'recorder/status':
+            self._recording = None
+            self._recorder_status_ns = None
+
+    @property
+    def foreign_publishers(self) -> dict[str, tuple[str, ...]]:
+        return dict(self._foreign)
 
     # Observations -------------------------------------------------------------------------
     def on_imu(self, now_ns: int) -> None:
@@ -143,7 +206,9 @@ class ReleaseInterlocks:
     def refusals(self, now_ns: int) -> list[InterlockRefused]:
         """Every interlock that forbids a release now (empty list: allowed)."""
         cfg = self.config
-        out: list[InterlockRefused] = []
+        out: list[InterlockRefused] = [
+            InterlockRefused(FOREIGN, f'{topic} is also published by {", ".join(nodes)}')
+            for topic, nodes in sorted(self._foreign.items())]
         if self.trial_running:
             out.append(InterlockRefused(
                 TRIAL_RUNNING, f'{self.releases} release(s) so far; call trial/end or '
@@ -151,7 +216,8 @@ class ReleaseInterlocks:
         elif self.last_hold_ns is not None and not self.holding:
             # Released and ended, but never held again: the holder is empty.
             out.append(InterlockRefused(MAGNET, 'already released since the last hold'))
-        if cfg.require_magnet_holding and not self.holding and not out:
+        if cfg.require_magnet_holding and not self.holding and not any(
+                r.interlock in (TRIAL_RUNNING, MAGNET) for r in out):
             out.append(InterlockRefused(MAGNET, 'no magnet/hold since this node started'))
         if cfg.require_imu:
             if self._last_imu_ns is None:

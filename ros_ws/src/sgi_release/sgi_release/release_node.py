@@ -25,6 +25,7 @@ from sensor_msgs.msg import Imu, TimeReference
 from sgi_bridge.errors import DeviceError
 from sgi_bridge.firmware_client import ReleaseClient
 from sgi_common import topics
+from sgi_common.cdr import CdrError, decode_time_reference
 from sgi_common.records import ReleaseReply
 from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.draining import create_draining_subscription
@@ -37,14 +38,14 @@ from sgi_release.errors import InterlockRefused
 from sgi_release.interlocks import (
     InterlockConfig,
     ReleaseInterlocks,
+    boot_id_of_time_reference,
+    foreign_publishers,
     parse_gyro_bias,
     parse_recorder_status,
 )
 from sgi_release.release_config import INTERLOCK_SWITCHES, PARAMETERS
 
 DIAG_NAME = 'sgi_release: release board'
-#: Every node's /diagnostics is read (the bridge's boot_id): deeper than one node's burst.
-DIAGNOSTICS_SUB_DEPTH = 50
 
 
 class ReleaseNode(Node):
@@ -76,14 +77,20 @@ class ReleaseNode(Node):
         # Only liveness matters here: best effort, shallow, never slows the bridge.
         create_draining_subscription(self, Imu, topics.IMU.name, self._on_imu,
                                      profile(QosKind.LIVENESS), callback_group=inputs, raw=True)
+        # The intruder's current boot_id, from the bridge's own per-sample record.
+        create_draining_subscription(self, TimeReference, topics.IMU_TIME_REFERENCE.name,
+                                     self._on_time_reference, profile(QosKind.LIVENESS),
+                                     callback_group=inputs, raw=True)
         self.create_subscription(String, topics.GYRO_BIAS.name, self._on_gyro_bias,
                                  topic_profile(topics.GYRO_BIAS), callback_group=inputs)
         self.create_subscription(String, topics.RECORDER_STATUS.name, self._on_recorder_status,
                                  topic_profile(topics.RECORDER_STATUS), callback_group=inputs)
-        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name,
-                                 self._on_diagnostics,
-                                 topic_profile(topics.DIAGNOSTICS, DIAGNOSTICS_SUB_DEPTH),
-                                 callback_group=inputs)
+        # Each input topic and the node names that own it (read-only parameters).
+        imu_owners = tuple(values['imu_publishers'])
+        self._owners = {topic.name: owners for topic, owners in (
+            (topics.IMU, imu_owners), (topics.IMU_TIME_REFERENCE, imu_owners),
+            (topics.GYRO_BIAS, imu_owners),
+            (topics.RECORDER_STATUS, tuple(values['recorder_publishers'])))}
         self.create_service(Trigger, 'magnet/hold', self._on_hold, callback_group=services)
         self.create_service(Trigger, 'magnet/release', self._on_release,
                             callback_group=services)
@@ -139,14 +146,25 @@ class ReleaseNode(Node):
     def _on_recorder_status(self, msg: String) -> None:
         self._interlocks.on_recorder_status(parse_recorder_status(msg.data), self._now_ns())
 
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        # The bridge reports the intruder's current boot_id; a bias from another is void.
-        for status in msg.status:
-            if not status.name.startswith('sgi_bridge'):
-                continue
-            for kv in status.values:
-                if kv.key == 'boot_id' and kv.value not in ('', 'unknown', 'None', 'n/a'):
-                    self._interlocks.on_imu_boot_id(kv.value)
+    def _on_time_reference(self, raw: bytes) -> None:
+        # The bridge's record of the intruder's boot; a bias of another boot is void.
+        try:
+            boot_id = boot_id_of_time_reference(decode_time_reference(raw).source)
+        except CdrError:
+            boot_id = None
+        if boot_id is not None:
+            self._interlocks.on_imu_boot_id(boot_id)
+
+    def _check_origins(self) -> None:
+        """Tell the interlocks which input topics have a publisher that is not their owner."""
+        for name, owners in self._owners.items():
+            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(name))
+            foreign = foreign_publishers(
+                [(i.node_namespace, i.node_name) for i in infos], owners)
+            if foreign and foreign != list(self._interlocks.foreign_publishers.get(name, ())):
+                self.get_logger().error(f'foreign publisher on {name}: {", ".join(foreign)} '
+                                        f'(only {", ".join(owners)} count); releases refused')
+            self._interlocks.on_publishers(name, foreign)
 
     # ---- services --------------------------------------------------------------------------
     def _on_hold(self, _request: Trigger.Request, response: Trigger.Response
@@ -170,6 +188,7 @@ class ReleaseNode(Node):
     def _on_release(self, _request: Trigger.Request, response: Trigger.Response
                     ) -> Trigger.Response:
         try:
+            self._check_origins()
             self._interlocks.check_release(self._now_ns())
         except InterlockRefused as exc:
             self._refusals += 1
@@ -253,6 +272,7 @@ class ReleaseNode(Node):
 
     def _on_diagnostics_timer(self) -> None:
         self._refresh_board()
+        self._check_origins()
         locks = self._interlocks
         refusals = locks.refusals(self._now_ns())
         if self._board_error:
@@ -267,7 +287,10 @@ class ReleaseNode(Node):
             'holding': str(locks.holding), 'trial_running': str(locks.trial_running),
             'releases': str(locks.releases), 'refusals': str(self._refusals),
             'last_refusal': self._last_refusal, 'board_errors': str(self._errors),
-            'would_refuse': '; '.join(str(r) for r in refusals)}
+            'would_refuse': '; '.join(str(r) for r in refusals),
+            'foreign_publishers': '; '.join(f'{t}: {", ".join(n)}' for t, n in sorted(
+                locks.foreign_publishers.items())),
+            'foreign_publisher_checks': str(locks.foreign_seen)}
         diagnostics.publish_status(self._diag_pub, self.get_clock().now().to_msg(), DIAG_NAME,
                                    level, message, values,
                                    hardware_id=f'sgi-release/{self._boot_id}')
