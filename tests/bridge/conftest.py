@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 from _bridge_rig import TOKEN, BridgeRig
+from fixtures.devices import write_token_file
 from fixtures.processes import ProcessLauncher, wait_until
 from fixtures.ros import SpinningNode
 import pytest
@@ -25,11 +26,13 @@ def bridge_rig(tmp_path_factory) -> Iterator[BridgeRig]:
                                t_us_start=2**32 - 5_000_000,
                                transport=TransportFaults(jitter_ms=1.0)),
         motion=ScriptedRotation()).start()
-    launcher = ProcessLauncher(tmp_path_factory.mktemp('bridge_rig'))
+    log_dir = tmp_path_factory.mktemp('bridge_rig')
+    launcher = ProcessLauncher(log_dir)
     spinning = SpinningNode('bridge_rig_observer')
     recorder = ImuStreamRecorder(spinning.node, keep_raw=True)
     bridge = launcher.ros_run('sgi_bridge', 'bridge_node', params={
-        'device_url': emulator.url, 'token': TOKEN, 'diagnostics_period_s': 0.2,
+        'device_url': emulator.url, 'token_file': str(write_token_file(log_dir, TOKEN)),
+        'diagnostics_period_s': 0.2,
         # Two shared cores: a loaded machine can stall a healthy reply past 0.3 s.
         'request_timeout_s': 1.0})
     rig = BridgeRig(emulator, bridge, spinning, recorder, launcher)

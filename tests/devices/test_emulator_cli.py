@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import signal
 
+from fixtures.devices import write_token_file
 from fixtures.processes import wait_until
 from fixtures.timeouts import scaled
 import pytest
@@ -19,7 +20,8 @@ SLOW_OK_S = 5.0
 def test_intruder_cli_serves_the_contract_and_exits_0(emulator_process, tmp_path):
     truth_path = tmp_path / 'truth.csv'
     proc, url = emulator_process.start_intruder(
-        '--rate-hz', '1000', '--token', 'cli-token', '--truth-file', str(truth_path),
+        '--rate-hz', '1000', '--token-file', str(write_token_file(tmp_path, 'cli-token')),
+        '--truth-file', str(truth_path),
         '--t-us-start', str(2 ** 32 - 1_000_000), '--seed', '5')
     with pytest.raises(errors.UnauthorizedError):
         IntruderClient(url, timeout_s=SLOW_OK_S).info()
@@ -37,11 +39,12 @@ def test_intruder_cli_serves_the_contract_and_exits_0(emulator_process, tmp_path
     assert 'Traceback' not in proc.output()
 
 
-def test_release_cli_drives_the_intruder_cli_across_processes(emulator_process):
-    release_proc, release_url = emulator_process.start_release('--token', 'r')
+def test_release_cli_drives_the_intruder_cli_across_processes(emulator_process, tmp_path):
+    token_file = str(write_token_file(tmp_path, 'r'))
+    release_proc, release_url = emulator_process.start_release('--token-file', token_file)
     _, intruder_url = emulator_process.start_intruder(
         '--rate-hz', '500', '--motion', 'scripted', '--release-board', release_url,
-        '--release-token', 'r', '--no-noise', '--gyro-bias-dps', '0', '0', '0')
+        '--release-token-file', token_file, '--no-noise', '--gyro-bias-dps', '0', '0', '0')
     intruder = IntruderClient(intruder_url, timeout_s=SLOW_OK_S)
     intruder.set_autonomous(True, omega_start_dps=70.0)
     release = ReleaseClient(release_url, token='r', timeout_s=SLOW_OK_S)

@@ -27,7 +27,8 @@ def test_release_node_yaml_equals_the_declared_defaults():
 
 @pytest.mark.parametrize('name, value', [
     ('device_url', 'ftp://x'), ('request_timeout_s', float('nan')),
-    ('imu_silence_timeout_s', 0.0), ('require_imu', 'yes'), ('token', 3)])
+    ('imu_silence_timeout_s', 0.0), ('require_imu', 'yes'), ('token_file', 3),
+    ('device_url', 'http://'), ('device_url', 'http://h:70000'), ('device_url', 'http://u:p@h')])
 def test_release_parameters_rejected_with_the_value(name, value):
     problem = parameter_problem(name, value)
     assert problem is not None and name in problem

@@ -4,6 +4,10 @@ Every field of the emulator configs (and of their fault knobs) is a flag: ``rate
 ``--rate-hz``, transport faults as is (``--latency-ms``, ``--drop-probability``), row faults
 with a ``row-`` prefix (``--row-nan-probability``). Prints ``LISTENING http://127.0.0.1:<port>``
 (flushed) when ready, runs until SIGINT or SIGTERM, exits 0.
+
+A token is best given as ``--token-file PATH`` (``--release-token-file`` for the release
+board the intruder polls): a file only its owner can read (chmod 600), so the token is not on
+the command line where ``ps`` shows it. ``--token`` stays for quick manual runs.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import types
 import typing
 
 from sgi_common.firmware.errors import FirmwareValueError
+from sgi_common.secrets import SecretError, read_token_file
 
 from sgi_bridge.emulator.faults import RowFaults, TransportFaults
 from sgi_bridge.emulator.intruder import IntruderEmulator, IntruderEmulatorConfig
@@ -28,7 +33,10 @@ from sgi_bridge.motion import make_motion
 
 _HELP = {
     'port': 'TCP port on 127.0.0.1 (0: any free port, printed on the LISTENING line)',
-    'token': 'require "Authorization: Bearer TOKEN" on every request',
+    'token': 'require "Authorization: Bearer TOKEN" on every request (visible in ps: '
+             'prefer --token-file)',
+    'release_token': 'token of the --release-board (visible in ps: prefer '
+                     '--release-token-file)',
     'rate_hz': 'IMU sample rate, Hz (100, 200, 250, 500, 1000)',
     'gyro_fs_dps': 'gyro full scale, deg/s (250, 500, 1000, 2000)',
     'accel_fs_g': 'accelerometer full scale, g (2, 4, 8, 16)',
@@ -88,6 +96,32 @@ def _fill(cls: type, pairs: list[tuple[str, str]], ns: argparse.Namespace, **ext
     return cls(**values, **extra)
 
 
+def _add_token_files(parser: argparse.ArgumentParser, names: Sequence[str]) -> None:
+    for name in names:
+        parser.add_argument(_flag(name + '_file'), dest=name + '_file', default=None,
+                            metavar='PATH',
+                            help=f'read --{name.replace("_", "-")} from this file (readable '
+                                 'only by its owner, chmod 600; the token is not on the '
+                                 'command line)')
+
+
+def _read_token_files(parser: argparse.ArgumentParser, ns: argparse.Namespace,
+                      names: Sequence[str]) -> None:
+    """Replace each ``<name>`` of ``ns`` with the content of ``--<name>-file`` if given; a
+    bad file or both flags at once end the program with one line (exit 2)."""
+    for name in names:
+        path = getattr(ns, name + '_file')
+        if path is None:
+            continue
+        if getattr(ns, name) is not None:
+            parser.error(f'give --{name.replace("_", "-")} or --{name.replace("_", "-")}-file, '
+                         'not both')
+        try:
+            setattr(ns, name, read_token_file(path))
+        except SecretError as exc:
+            parser.error(str(exc))
+
+
 def _serve(emulator: IntruderEmulator | ReleaseEmulator) -> int:
     done = threading.Event()
 
@@ -128,7 +162,9 @@ def intruder_main(argv: Sequence[str] | None = None) -> int:
     own = _add_fields(parser, IntruderEmulatorConfig, skip=('transport', 'rows'))
     transport = _add_fields(parser, TransportFaults)
     rows = _add_fields(parser, RowFaults, prefix='row-')
+    _add_token_files(parser, ('token', 'release_token'))
     ns = parser.parse_args(argv)
+    _read_token_files(parser, ns, ('token', 'release_token'))
     logging.basicConfig(level=ns.log_level.upper(), format='%(levelname)s %(name)s: %(message)s')
     try:
         config = _fill(IntruderEmulatorConfig, own, ns,
@@ -150,7 +186,9 @@ def release_main(argv: Sequence[str] | None = None) -> int:
                         choices=('DEBUG', 'INFO', 'WARNING', 'ERROR'))
     own = _add_fields(parser, ReleaseEmulatorConfig, skip=('transport',))
     transport = _add_fields(parser, TransportFaults)
+    _add_token_files(parser, ('token',))
     ns = parser.parse_args(argv)
+    _read_token_files(parser, ns, ('token',))
     logging.basicConfig(level=ns.log_level.upper(), format='%(levelname)s %(name)s: %(message)s')
     try:
         config = _fill(ReleaseEmulatorConfig, own, ns,

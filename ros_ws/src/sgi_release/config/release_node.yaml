@@ -5,7 +5,7 @@
 /**:
   ros__parameters:
     device_url: http://127.0.0.1:8081
-    token: ''
+    token_file: ''
     request_timeout_s: 0.5
     imu_silence_timeout_s: 0.5
     recorder_status_timeout_s: 3.0

@@ -8,12 +8,8 @@ the table.
 
 from __future__ import annotations
 
+from sgi_common.firmware.wire import board_url_problem
 from sgi_common.params import ParamSpec, ParamValueError, by_name, check
-
-
-def _check_url(url: str) -> str | None:
-    return None if url.startswith(('http://', 'https://')) else \
-        'must start with http:// or https://'
 
 
 def _node_names(names: list[str]) -> str | None:
@@ -25,8 +21,14 @@ def _node_names(names: list[str]) -> str | None:
 
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('device_url', 'http://127.0.0.1:8081',
-              'release board base URL (http:// or https://)', validator=_check_url),
-    ParamSpec('token', '', 'bearer token of the release board; empty: none (never logged)'),
+              'release board base URL, http(s)://host[:port] (no path, no user info); fixed '
+              'at start, so the token is never sent to a host named later',
+              read_only=True, validator=board_url_problem),
+    ParamSpec('token_file', '',
+              'path of a file holding the bearer token of the release board, readable only by '
+              'its owner (chmod 600); empty: the environment variable SGI_RELEASE_TOKEN, if '
+              'set, else no token. The token is never a parameter, logged or published',
+              read_only=True),
     ParamSpec('request_timeout_s', 0.5, 'timeout of one HTTP request to the release board',
               's', 0.01, 10.0),
     # The interlocks are fixed at start: none can be loosened under a running rig.

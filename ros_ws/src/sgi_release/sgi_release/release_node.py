@@ -24,7 +24,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, TimeReference
 from sgi_bridge.errors import DeviceError
 from sgi_bridge.firmware_client import ReleaseClient
-from sgi_common import topics
+from sgi_common import secrets, topics
 from sgi_common.cdr import CdrError, decode_time_reference
 from sgi_common.records import ReleaseReply
 from sgi_common.ros import diagnostics, parameters
@@ -54,9 +54,14 @@ class ReleaseNode(Node):
     def __init__(self) -> None:
         super().__init__('release_node')
         self._lock = threading.Lock()
+        # A token never is a parameter (readable on the domain, on the command line).
+        secrets.refuse_token_parameters(parameters.start_overrides(self),
+                                        secrets.RELEASE_TOKEN_ENV)
         # A bad start-up value stops the node (exit 2) with the reason a later set gets.
         values = parameters.declare(self, PARAMETERS)
         self._values = values
+        self._token, token_source = secrets.load_token(values['token_file'],
+                                                       secrets.RELEASE_TOKEN_ENV)
         parameters.on_set_check(self, PARAMETERS, self._on_parameter_changes)
         self._interlocks = ReleaseInterlocks(self._interlock_config(values))
         self._client = self._make_client(values)
@@ -99,7 +104,7 @@ class ReleaseNode(Node):
             values['diagnostics_period_s'], self._on_diagnostics_timer, callback_group=services)
         self._refresh_board()
         self.get_logger().info(
-            f'release node ready: board {values["device_url"]} '
+            f'release node ready: board {values["device_url"]} (token: {token_source}) '
             f'(boot_id {self._boot_id or "unknown"}), interlocks '
             + ', '.join(k for k in INTERLOCK_SWITCHES if values[k]))
 
@@ -115,7 +120,7 @@ class ReleaseNode(Node):
             require_recording=values['require_recording'])
 
     def _make_client(self, values: dict) -> ReleaseClient:
-        return ReleaseClient(values['device_url'], token=values['token'] or None,
+        return ReleaseClient(values['device_url'], token=self._token,
                              timeout_s=values['request_timeout_s'], clock_ns=self._now_ns)
 
     def _now_ns(self) -> int:
@@ -127,7 +132,8 @@ class ReleaseNode(Node):
         with self._lock:
             self._values = values
             self._interlocks.config = self._interlock_config(values).validate()
-            if {'device_url', 'token', 'request_timeout_s'} & set(changes):
+            # device_url and token_file are read-only: a new client only for a new timeout.
+            if 'request_timeout_s' in changes:
                 self._client.close()
                 self._client = self._make_client(values)
                 self._boot_id = None

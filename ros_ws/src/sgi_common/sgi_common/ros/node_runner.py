@@ -7,7 +7,8 @@ What it does, in order:
    (multi-threaded) executor: the wait set became invalid, rclpy raised RCLError and the
    node exited 1, and a node could not switch its pump off on the way out.
 2. Builds the node with ``factory()``. A bad start-up parameter
-   (:class:`~sgi_common.params.ParamValueError`, rclpy's parameter exceptions, or the
+   (:class:`~sgi_common.params.ParamValueError`, a token that cannot be read
+   (:class:`~sgi_common.secrets.SecretError`), rclpy's parameter exceptions, or the
    caller's ``config_errors``) ends the process with exit code 2 and ONE line on stderr,
    ``<name>: refusing to start: <reason>``, no traceback.
 3. Spins with ``spin_once`` in a loop that looks at the stop flag at least every
@@ -62,6 +63,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from sgi_common.params import ParamValueError
+from sgi_common.secrets import SecretError
 
 __all__ = ['EXIT_CONFIG', 'EXIT_INTERRUPTED', 'SPIN_PERIOD_S', 'run_node']
 
@@ -69,8 +71,8 @@ SPIN_PERIOD_S = 0.1
 EXIT_CONFIG = 2
 EXIT_INTERRUPTED = 130
 CONFIG_ERRORS: tuple[type[BaseException], ...] = (
-    ParamValueError, InvalidParameterValueException, InvalidParameterTypeException,
-    ParameterException)
+    ParamValueError, SecretError, InvalidParameterValueException,
+    InvalidParameterTypeException, ParameterException)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 

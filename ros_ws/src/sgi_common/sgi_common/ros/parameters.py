@@ -27,7 +27,7 @@ from rclpy.parameter import Parameter
 
 from sgi_common.params import ParamSpec, ParamValueError, by_name, check
 
-__all__ = ['declare', 'descriptor', 'on_set_check', 'refusal', 'values']
+__all__ = ['declare', 'descriptor', 'on_set_check', 'refusal', 'start_overrides', 'values']
 
 _ROS_TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -122,6 +122,13 @@ def _override(node: Node, name: str) -> object:
     # rclpy keeps the -p / YAML overrides privately; the refused value is among them.
     override = getattr(node, '_parameter_overrides', {}).get(name)
     return None if override is None else override.value
+
+
+def start_overrides(node: Node) -> frozenset[str]:
+    """The names of the parameters given to ``node`` at start-up (``-p name:=value`` or a
+    parameter file), declared or not: e.g. to refuse a removed parameter with a reason
+    instead of ignoring it."""
+    return frozenset(getattr(node, '_parameter_overrides', {}))
 
 
 def values(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
