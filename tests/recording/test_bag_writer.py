@@ -215,3 +215,34 @@ def test_flush_period_makes_messages_durable_before_close(tmp_path):
     got = read_rosbags(report.output)
     assert len(got) == 1001
     assert_same_fields(_imu(1000), got[-1].msg)
+
+
+def test_every_flush_and_the_close_fsync_the_bag_file(tmp_path, monkeypatch):
+    """What a flush wrote must survive a power cut, not only a kill: each periodic flush
+    fsyncs the MCAP file (counted through os.fsync, the real call still made), the new bag's
+    directories are fsync'd at creation, and the close fsyncs the file and metadata.yaml."""
+    import os
+
+    inodes: list[int] = []
+    real = os.fsync
+
+    def counting(fd: int) -> None:
+        inodes.append(os.fstat(fd).st_ino)
+        real(fd)
+
+    monkeypatch.setattr(os, 'fsync', counting)
+    now = [0.0]
+    bag = BagWriter(tmp_path / 'live', flush_period_s=0.5, clock=lambda: now[0])
+    mcap_inode = bag.mcap_path.stat().st_ino
+    dirs = {bag.path.stat().st_ino, tmp_path.stat().st_ino}
+    assert inodes.count(mcap_inode) == 1 and dirs <= set(inodes)  # created durably
+    bag.add_topic('imu/data_raw', 'sensor_msgs/msg/Imu')
+    for i in range(1200):  # 1.2 s at 1 kHz: flushes at 0.5 s and 1.0 s
+        now[0] = i * 1e-3
+        bag.write('imu/data_raw', serialize_message(_imu(i)), 10**18 + i * 10**6)
+    assert inodes.count(mcap_inode) == 1 + 2
+    bag.close()
+    assert inodes.count(mcap_inode) == 1 + 2 + 1
+    metadata = (bag.path / 'metadata.yaml').stat().st_ino
+    assert metadata in inodes and inodes[-1] == bag.path.stat().st_ino  # then its directory
+    assert sorted(p.name for p in bag.path.iterdir()) == ['live_0.mcap', 'metadata.yaml']

@@ -7,8 +7,13 @@ encoding ``ros2msg``, message encoding ``cdr``, zstd-compressed chunks) and ``me
 
 Crash safety: a chunk is only readable once it is complete, so besides the size limit the
 current chunk is closed and the file flushed at least every ``flush_period_s`` (by
-:meth:`BagWriter.write` or by the owner calling :meth:`BagWriter.maybe_flush` when idle). A
-SIGKILL therefore loses at most about one flush period; ``bag_recover`` salvages the rest.
+:meth:`BagWriter.write` or by the owner calling :meth:`BagWriter.maybe_flush` when idle).
+Each flush (and the close, and each metadata record) ends with an ``fsync`` of the file
+(:func:`sgi_common.durable.fsync`): what a flush wrote is on the disk, so a SIGKILL or a power
+cut loses at most about one flush period; ``bag_recover`` salvages the rest. The new bag
+directory and its MCAP file are made durable at once (fsync of the file and both
+directories), and ``metadata.yaml`` is replaced atomically
+(:func:`sgi_common.durable.write_atomic`).
 """
 
 from __future__ import annotations
@@ -17,12 +22,12 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 import io
-import os
 from pathlib import Path
 import time
 from typing import Any
 
 from mcap.writer import CompressionType, Writer
+from sgi_common.durable import fsync, fsync_directory, write_atomic
 import yaml
 
 from .errors import SgiRecordingError
@@ -177,6 +182,11 @@ class BagWriter:
             raise BagError(f'mcap {_package_version("mcap")} Writer has no chunk finalizer')
         self._writer.start(profile='ros2', library=LIBRARY)
         self._file.flush()
+        # The bag's directory entries must survive a power cut too, or the fsync'd data of
+        # every later flush sits in a file that no directory names.
+        fsync(self._file.fileno())
+        fsync_directory(self.path)
+        fsync_directory(self.path.parent)
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, TopicInfo] = {}
         self._message_count = 0
@@ -274,6 +284,7 @@ class BagWriter:
             raise BagMetadataError(f'metadata {name!r} has non-string entries: {bad!r}')
         self._writer.add_metadata(name, dict(data))
         self._file.flush()
+        fsync(self._file.fileno())
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A ``custom_data`` entry of metadata.yaml (written on close)."""
@@ -289,10 +300,12 @@ class BagWriter:
         return True
 
     def flush(self) -> None:
-        """Close the open chunk (if it holds messages) and push the file to the OS."""
+        """Close the open chunk (if it holds messages) and put the file on the disk (fsync):
+        what this wrote survives a power cut."""
         self._check_open()
         self._finalize_chunk()
         self._file.flush()
+        fsync(self._file.fileno())
         self._last_flush = self._clock()
         self._unflushed = 0
 
@@ -307,7 +320,7 @@ class BagWriter:
                     metadata['rosbag2_bagfile_information'], sort_keys=False)})
             self._writer.finish()
             self._file.flush()
-            os.fsync(self._file.fileno())
+            fsync(self._file.fileno())
         finally:
             self._file.close()
             self._file = None
@@ -383,9 +396,9 @@ def bag_metadata_dict(relative_file: str, topics: Sequence[TopicInfo], start_ns:
 
 
 def write_metadata_yaml(bag_dir: Path, metadata: Mapping[str, Any]) -> Path:
-    """Write ``metadata.yaml`` atomically (temp file + rename) so a crash never leaves half."""
-    target = Path(bag_dir) / 'metadata.yaml'
-    tmp = target.with_suffix('.yaml.tmp')
-    tmp.write_text(yaml.safe_dump(dict(metadata), sort_keys=False, default_flow_style=False))
-    tmp.replace(target)
-    return target
+    """Write ``metadata.yaml`` atomically and durably (sgi_common.durable.write_atomic: temp
+    file, fsync, rename, fsync of the directory), so neither a crash nor a power cut leaves
+    half a file."""
+    return write_atomic(Path(bag_dir) / 'metadata.yaml',
+                        yaml.safe_dump(dict(metadata), sort_keys=False,
+                                       default_flow_style=False))

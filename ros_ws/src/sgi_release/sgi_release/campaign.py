@@ -30,6 +30,7 @@ import os
 from pathlib import Path
 
 from sgi_common.condition import SideWall, TrialCondition
+from sgi_common.durable import write_atomic
 from sgi_common.side_wall import DEFAULT_GAP_M
 import yaml
 
@@ -230,9 +231,8 @@ def load_state(campaign_dir: Path, plan: CampaignPlan) -> CampaignState:
 def save_state(campaign_dir: Path, state: CampaignState) -> None:
     path = Path(campaign_dir) / STATE_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(state.to_dict(), indent=2) + '\n')
-    os.replace(tmp, path)
+    # Temp file, fsync, rename, fsync of the directory: the state survives a power cut.
+    write_atomic(path, json.dumps(state.to_dict(), indent=2) + '\n')
 
 
 @dataclass(frozen=True, slots=True)

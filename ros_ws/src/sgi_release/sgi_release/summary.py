@@ -11,8 +11,9 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 import json
 import math
-import os
 from pathlib import Path
+
+from sgi_common.durable import write_atomic
 
 from sgi_release.errors import SummaryError
 
@@ -129,13 +130,11 @@ def count_gaps(stamps_s: Sequence[float], factor: float = 1.5) -> int:
 
 
 def write_summary_json(path: Path, summary: TrialSummary) -> Path:
-    """Write ``summary`` as JSON atomically (temp file + rename): it exists whole or not."""
+    """Write ``summary`` as JSON atomically and durably (sgi_common.durable.write_atomic):
+    after a crash or a power cut it exists whole or not at all."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(summary.to_dict(), indent=2, sort_keys=True) + '\n')
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, json.dumps(summary.to_dict(), indent=2, sort_keys=True) + '\n')
 
 
 def read_summary_json(path: Path) -> dict:

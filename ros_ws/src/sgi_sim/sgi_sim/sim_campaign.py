@@ -53,6 +53,7 @@ import threading
 import time
 
 from sgi_common.condition import PlantKind, SideWall
+from sgi_common.durable import write_atomic
 from sgi_common.process import Supervised
 from sgi_common.side_wall import DEFAULT_GAP_M, GAP_MAX_M, WALL_SIDES, gap_is_valid
 from sgi_dem.errors import SgiSimError
@@ -319,9 +320,8 @@ class CampaignRun:
             summary['bag'] = summary['bag'].replace(str(work), str(final), 1)
         path = summary_path(self.out, trial)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + '.tmp')
-        tmp.write_text(json.dumps(summary, indent=2) + '\n')
-        os.replace(tmp, path)  # the trial counts as finished from here on
+        # The trial counts as finished from here on (durably: it survives a power cut).
+        write_atomic(path, json.dumps(summary, indent=2) + '\n')
         self.durations_s.append(wall)
         return summary
 
@@ -452,9 +452,7 @@ def log_session(out: Path, record: dict) -> None:
     path = out / SESSIONS_FILE
     sessions = json.loads(path.read_text()) if path.exists() else []
     sessions.append(record)
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(sessions, indent=1) + '\n')
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(sessions, indent=1) + '\n')
 
 
 def _ms(metrics: dict, name: str, digits: int = 1) -> str:
