@@ -54,7 +54,7 @@ def test_remapped_filtered_offset_replay_as_fast_as_possible(launcher, ros_node,
     player = launcher.ros_run(
         'sgi_recording', 'bag_play', str(bag), '--as-fast-as-possible', '--remap',
         'imu/data_raw:=/replayed/imu', '--exclude', 'pump/command', '--stop-offset', '0.8',
-        '--start-paused', '--clock', '50')
+        '--start-paused', '--clock', '50', '--allow-actuation')   # /release is protected
     player.wait_for_output('bag_play ready')
     node = ros_node.node
     # Held: publishers exist, the latched one transient-local, the excluded one absent.
@@ -80,7 +80,8 @@ def test_remapped_filtered_offset_replay_as_fast_as_possible(launcher, ros_node,
     assert len(received) == len(stored)
     for got, data in zip(received, stored, strict=True):
         assert_same_payload(got, data)
-    [release_bytes] = [m.data for m in open_replay(bag, topics=['release']).messages()]
+    [release_bytes] = [m.data for m in open_replay(bag, topics=['release'],
+                                                  allow_actuation=True).messages()]
     assert wait_until(lambda: release.snapshot(), timeout=10.0)
     assert len(release.snapshot()) == 1
     assert_same_payload(bytes(release.snapshot()[0]), release_bytes)
@@ -95,6 +96,7 @@ def test_remapped_filtered_offset_replay_as_fast_as_possible(launcher, ros_node,
 @pytest.mark.parametrize(('args', 'message'), [
     (['--topics', 'nope'], 'no topic /nope in this bag'),
     (['--rate', '0', '--remap', 'imu/data_raw:=x'], 'rate must be a finite factor'),
+    (['--topics', 'pump/command'], 'add --allow-actuation to replay it'),
 ])   # the other refusals are the core's (test_replay_core.py), the same code path
 def test_bad_arguments_exit_2_with_the_reason(launcher, tmp_path, args, message):
     bag = tmp_path / 'bag'
@@ -102,3 +104,40 @@ def test_bad_arguments_exit_2_with_the_reason(launcher, tmp_path, args, message)
     proc = launcher.ros_run('sgi_recording', 'bag_play', str(bag), *args)
     assert exit_code(proc, 30) == 2
     assert message in proc.output()
+
+
+def test_pump_commands_are_replayed_only_when_asked_and_never_next_to_a_live_rig(
+        launcher, ros_node, tmp_path):
+    import rclpy
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import Float32
+
+    bag = tmp_path / 'bag'
+    write_bag(bag)
+    node = ros_node.node
+    commands = TopicLog(ros_node, Float32, 'pump/command', 10)
+    imu = TopicLog(ros_node, Imu, '/imu/data_raw', sensor_qos(), raw=True)
+    # Default: the IMU is replayed, the pump command (and the release) are not.
+    player = launcher.ros_run('sgi_recording', 'bag_play', str(bag), '--as-fast-as-possible')
+    assert exit_code(player, 60) == 0, player.output()[-3000:]
+    assert 'not replaying /pump/command, /release (protected' in player.output()
+    assert wait_until(lambda: len(imu.snapshot()) == IMU_SAMPLES, timeout=10.0)
+    assert not node.get_publishers_info_by_topic('/pump/command')
+    assert commands.snapshot() == []
+    # Asked for: the command arrives.
+    player = launcher.ros_run('sgi_recording', 'bag_play', str(bag), '--as-fast-as-possible',
+                              '--topics', 'pump/command', '--allow-actuation')
+    assert exit_code(player, 60) == 0, player.output()[-3000:]
+    assert wait_until(lambda: [c.data for c in commands.snapshot()] == [1.0], timeout=10.0)
+    # A rig node on the domain: the player refuses before the first message, even when
+    # actuation is allowed, unless the live graph is allowed too.
+    rig = rclpy.create_node('controller_node', namespace='rig1', context=ros_node.context)
+    try:
+        player = launcher.ros_run('sgi_recording', 'bag_play', str(bag), '--topics',
+                                  'pump/command', '--allow-actuation')
+        assert exit_code(player, 60) == 2, player.output()[-3000:]
+        assert 'bag_play refused: a live rig is on this domain (/rig1/controller_node)' \
+            in player.output()
+        assert [c.data for c in commands.snapshot()] == [1.0]
+    finally:
+        rig.destroy_node()

@@ -16,6 +16,7 @@ from sgi_recording.replay import (
     absolute_topic,
     open_replay,
     parse_remaps,
+    protected_reason,
     qos_from_offered,
 )
 
@@ -58,7 +59,7 @@ def bag(tmp_path) -> tuple[Path, dict]:
 
 def test_messages_come_in_log_time_order_with_their_bytes(bag):
     path, written = bag
-    replay = open_replay(path)
+    replay = open_replay(path, allow_actuation=True)
     messages = list(replay.messages())
     assert replay.message_count == len(messages) == 111
     times = [m.log_time_ns for m in messages]
@@ -73,16 +74,17 @@ def test_messages_come_in_log_time_order_with_their_bytes(bag):
     assert types == {'/imu/data_raw': 'sensor_msgs/msg/Imu', '/clock': 'rosgraph_msgs/msg/Clock',
                      '/release': 'sensor_msgs/msg/TimeReference'}
     # The .mcap file itself opens too.
-    assert len(list(open_replay(next(path.glob('*.mcap'))).messages())) == 111
+    mcap = next(path.glob('*.mcap'))
+    assert len(list(open_replay(mcap, allow_actuation=True).messages())) == 111
 
 
 def test_topic_filters_exclude_and_the_player_clock(bag):
     path, written = bag
-    only = open_replay(path, topics=['imu/data_raw', '/release'])
+    only = open_replay(path, topics=['imu/data_raw', '/release'], allow_actuation=True)
     assert set(only.topics) == {'/imu/data_raw', '/release'}
     assert only.excluded == {'/clock': 'not in --topics'}
     assert len(list(only.messages())) == 101
-    without = open_replay(path, exclude=['imu/data_raw'])
+    without = open_replay(path, exclude=['imu/data_raw'], allow_actuation=True)
     assert {m.topic for m in without.messages()} == {'/release', '/clock'}
     no_clock = open_replay(path, skip_clock=True)
     assert '/clock' not in no_clock.topics and '/clock' in no_clock.excluded
@@ -127,7 +129,7 @@ def test_start_and_stop_offsets_are_inclusive_and_relative_to_the_bag_start(bag)
 
 def test_qos_latched_from_the_recording(bag):
     path, _ = bag
-    replay = open_replay(path)
+    replay = open_replay(path, allow_actuation=True)
     assert replay.topics['/release'].qos.latched
     assert replay.topics['/release'].qos.depth == 10          # at least the latched depth
     assert not replay.topics['/imu/data_raw'].qos.latched
@@ -168,7 +170,7 @@ def test_playback_clock_rate_pause_resume_and_as_fast_as_possible():
 
 def test_cursor_batches_by_due_time_limit_and_topic_depth(bag):
     path, _ = bag
-    replay = open_replay(path)
+    replay = open_replay(path, allow_actuation=True)
     cursor = ReplayCursor(replay.messages())
     assert cursor.next_log_time_ns == T0
     first = cursor.take(T0 + 50_000_000, limit=100)
@@ -209,3 +211,22 @@ def test_bad_bags_are_named_with_what_is_wrong(tmp_path):
         writer.add_topic('/imu/data_raw', 'sensor_msgs/msg/Imu')
     with pytest.raises(ReplayBagError, match='holds no messages'):
         open_replay(empty)
+
+
+def test_actuation_and_graph_state_topics_are_left_out_unless_allowed(bag):
+    path, _ = bag
+    replay = open_replay(path)
+    assert set(replay.topics) == {'/imu/data_raw', '/clock'}
+    assert replay.excluded['/release'].startswith('protected (release actuates the rig')
+    with pytest.raises(ReplayOptionError, match='add --allow-actuation'):
+        open_replay(path, topics=['release'])
+    # A remap keeps the tail: still protected; another last name is not.
+    assert '/replay/release' not in open_replay(path, remap=['release:=/replay/release']).topics
+    assert '/replay/release_t0' in open_replay(path, remap=['release:=/replay/release_t0']).topics
+    for name in ('/pump/command', '/rig1/pump/command', '/magnet/hold', '/controller/ack',
+                 '/diagnostics', '/gyro_bias', '/rig1/recorder/status', '/trial/metadata',
+                 '/parameter_events'):
+        assert protected_reason(name), name
+    for name in ('/imu/data_raw', '/imu/time_reference', '/battery', '/pump/duty', '/clock',
+                 '/sim/pose', '/replay/pump_command'):
+        assert protected_reason(name) is None, name

@@ -51,7 +51,8 @@ def sim_trial_bag(tmp_path_factory) -> Path:
         # Seen on this shared machine: a simulated trial whose controller never triggers
         # (outcome ok, t0 null) although the bag's omega passes the threshold. That is the
         # trial's fault, not the replay's, so such a bag is made again (and named).
-        if open_replay(bags[0].parent, topics=['controller/trigger']).message_count:
+        if open_replay(bags[0].parent, topics=['controller/trigger'],
+                       allow_actuation=True).message_count:
             return bags[0].parent
         without_trigger.append(str(bags[0].parent))
         print(f'{bags[0].parent}: the trial recorded no controller trigger; another trial')
@@ -101,7 +102,7 @@ def replay_into_controller(launcher, ros_node, bag: Path, tmp_path: Path) -> dic
 
     condition = mcap_metadata(bag)['trial_condition']
     assert condition['mode'] == 'threshold' and condition['placement'] == 'offboard'
-    selection = open_replay(bag, topics=REPLAYED)
+    selection = open_replay(bag, topics=REPLAYED, allow_actuation=True)
     first_imu = next(m for m in selection.messages() if m.topic == '/imu/data_raw')
     start_offset_s = max(0.0, (first_imu.log_time_ns - selection.bag_start_ns) / NS_PER_S
                          - LEAD_IN_S)
@@ -123,7 +124,7 @@ def replay_into_controller(launcher, ros_node, bag: Path, tmp_path: Path) -> dic
     player = launcher.ros_run(
         'sgi_recording', 'bag_play', str(bag), '--topics', *REPLAYED, '--clock',
         '--start-paused', '--start-offset', f'{start_offset_s:.9f}',
-        '--wait-for-subscribers', '1')
+        '--wait-for-subscribers', '1', '--allow-actuation', '--allow-live-graph')
     player.wait_for_output('bag_play ready')
 
     def controller_on_bag_time() -> bool:
@@ -204,8 +205,10 @@ def test_every_message_of_a_trial_bag_is_republished_with_its_bytes_and_clock(
     imu = open_replay(sim_trial_bag, topics=['imu/data_raw'])
     last_imu_ns = max(m.log_time_ns for m in imu.messages())
     stop_offset_s = (last_imu_ns - imu.bag_start_ns) / NS_PER_S
-    replay = open_replay(sim_trial_bag, skip_clock=True, stop_offset_s=stop_offset_s)
-    strays = sum(1 for m in open_replay(sim_trial_bag, skip_clock=True).messages()
+    replay = open_replay(sim_trial_bag, skip_clock=True, stop_offset_s=stop_offset_s,
+                         allow_actuation=True)
+    strays = sum(1 for m in open_replay(sim_trial_bag, skip_clock=True,
+                                        allow_actuation=True).messages()
                  if m.log_time_ns > replay.stop_ns)
     assert strays <= 10, f'{strays} messages logged after the last IMU sample'
     logs = {}
@@ -218,7 +221,7 @@ def test_every_message_of_a_trial_bag_is_republished_with_its_bytes_and_clock(
     clock = TopicLog(ros_node, Clock, '/clock', 1000)
     player = launcher.ros_run('sgi_recording', 'bag_play', str(sim_trial_bag), '--clock',
                               '--wait-for-subscribers', '1', '--stop-offset',
-                              f'{stop_offset_s:.9f}')
+                              f'{stop_offset_s:.9f}', '--allow-actuation')
     assert exit_code(player, 60) == 0, player.output()[-3000:]
 
     expected: dict[str, list[bytes]] = {}

@@ -13,6 +13,14 @@
 
 Topic names are absolute (``/imu/data_raw``); filters and remaps accept relative names and
 resolve them against ``/`` as a node in the root namespace would.
+
+Protected topics (:func:`protected_reason`): a bag holds what drove the rig - pump
+commands, the release, the magnet, the controller's records, the interlocks' inputs
+(``gyro_bias``, ``recorder/status``), the trial's records, ``/diagnostics``, parameter
+events. Replayed onto a live graph they would actuate it or fake its state, so they are left
+out unless ``allow_actuation`` is given. A topic is protected by its output name's tail, so
+neither a namespace nor a remap such as ``pump/command:=/replay/pump/command`` gets one
+through (remap it to another last name, e.g. ``/replay/pump_command``, to view it).
 """
 
 from __future__ import annotations
@@ -44,6 +52,28 @@ MIN_LATCHED_DEPTH = 10
 # rmw enum values, for bags whose offered_qos_profiles store numbers instead of names.
 _RELIABILITY_NAMES = {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown'}
 _DURABILITY_NAMES = {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown'}
+
+
+# Protected topics by the tail of their name: exact tails and whole-segment families.
+PROTECTED_TAILS = ('pump/command', 'release', 'gyro_bias', 'recorder/status',
+                   'trial/metadata', 'trial/events', 'autonomous/triggered', 'diagnostics',
+                   'parameter_events', 'rosout')
+PROTECTED_SEGMENTS = ('magnet', 'controller', 'bag_play', '_action')
+
+
+def protected_reason(name: str) -> str | None:
+    """Why topic ``name`` (absolute) must not be replayed onto a live graph by default, or
+    None: it actuates the rig (pump, release, magnet, controller) or stands for a live node's
+    state (interlock inputs, trial records, diagnostics, parameters, logs)."""
+    parts = name.strip('/').split('/')
+    for tail in PROTECTED_TAILS:
+        n = tail.count('/') + 1
+        if parts[-n:] == tail.split('/'):
+            return f'{tail} actuates the rig or stands for a live node'
+    for segment in PROTECTED_SEGMENTS:
+        if segment in parts[:-1]:
+            return f'{segment}/* actuates the rig or stands for a live node'
+    return None
 
 
 class ReplayError(BagError):
@@ -188,7 +218,7 @@ class ReplayBag:
 def open_replay(bag: Path | str, *, topics: Sequence[str] | None = None,
                 exclude: Sequence[str] = (), remap: Mapping[str, str] | Sequence[str] = (),
                 start_offset_s: float = 0.0, stop_offset_s: float | None = None,
-                skip_clock: bool = False) -> ReplayBag:
+                skip_clock: bool = False, allow_actuation: bool = False) -> ReplayBag:
     """Open ``bag`` (a bag directory or its ``.mcap`` file) for replay.
 
     ``topics``: replay only these (None: all); ``exclude``: never these. ``remap``: bag topic
@@ -196,6 +226,8 @@ def open_replay(bag: Path | str, *, topics: Sequence[str] | None = None,
     ``stop_offset_s``: seconds after the bag's first log time (stop inclusive; None: to the
     end). ``skip_clock``: leave out the bag's own ``/clock`` (the player publishes one).
     A topic named in ``topics`` that the bag does not have raises, naming what it has.
+    Protected topics (:func:`protected_reason`, by their output name) are left out unless
+    ``allow_actuation``; one named in ``topics`` raises instead.
     """
     if not (isinstance(start_offset_s, (int, float)) and math.isfinite(start_offset_s)
             and start_offset_s >= 0):
@@ -247,6 +279,13 @@ def open_replay(bag: Path | str, *, topics: Sequence[str] | None = None,
             replay.excluded[name] = 'the player publishes /clock itself'
             continue
         out = remaps.get(name, name)
+        protected = protected_reason(out)
+        if protected and not allow_actuation:
+            if wanted is not None:
+                raise ReplayOptionError(f'{name} is not replayed onto a live graph ('
+                                        f'{protected}): add --allow-actuation to replay it')
+            replay.excluded[name] = f'protected ({protected}; --allow-actuation replays it)'
+            continue
         if out in outputs:
             raise ReplayOptionError(f'{outputs[out]} and {name} would both be published on '
                                     f'{out}')

@@ -25,6 +25,14 @@ bytes to a multiple of 4 (the encapsulation header unchanged; CDR readers ignore
 message has been published (so a node on ``use_sim_time`` never sees its clock run ahead of
 the data), at HZ wall rate, also while waiting or paused (held at the start). The bag's own
 ``/clock`` is then left out. Contract: docs/interfaces.md, ``### bag_play``.
+
+Safety on a live graph: the protected topics (``sgi_recording.replay.protected_reason``:
+pump commands, the release, the magnet, the controller's records, the interlocks' inputs,
+the trial's records, ``/diagnostics``) are left out unless ``--allow-actuation``. And the
+player does not play at all next to a live rig: it first watches the graph for
+:data:`LIVE_GRAPH_DISCOVERY_S`, and while a node of the rig (:data:`RIG_NODES`, in any
+namespace) is on the domain it refuses - before the start and at any time during the
+replay - with one line and exit 2, unless ``--allow-live-graph``.
 """
 
 from __future__ import annotations
@@ -66,6 +74,12 @@ DEFAULT_LINGER_S = 3.0           # DDS acknowledgements come with the heartbeat,
 DIAGNOSTICS_PERIOD_S = 1.0
 WAIT_LOG_PERIOD_S = 5.0
 EXIT_BAD_INPUT = 2
+EXIT_LIVE_GRAPH = 2
+# Nodes of a running rig: a replay next to one is refused unless --allow-live-graph.
+RIG_NODES = ('bridge_node', 'controller_node', 'release_node', 'sim_node', 'trial_runner',
+             'recorder_node')
+LIVE_GRAPH_DISCOVERY_S = 1.0  # wall s of discovery before the first message is published
+LIVE_GRAPH_CHECK_S = 0.5      # then the graph is looked at this often
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,6 +112,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f'at most this many messages per tick (default {DEFAULT_BATCH})')
     p.add_argument('--linger-s', type=float, default=DEFAULT_LINGER_S,
                    help='at the end, wait at most this long (wall s) for acknowledgements')
+    p.add_argument('--allow-actuation', action='store_true',
+                   help='also replay the protected topics (pump/command, release, magnet/*, '
+                   'controller/*, gyro_bias, recorder/status, trial/*, /diagnostics, ...), '
+                   'which are left out by default: they would drive a live rig')
+    p.add_argument('--allow-live-graph', action='store_true',
+                   help='play even while a node of a rig (' + ', '.join(RIG_NODES) + ') is '
+                   'on the domain; by default the player refuses (exit 2)')
     return p
 
 
@@ -161,6 +182,9 @@ class BagPlayNode(Node):
         self._drain_started_ns: int | None = None
         self._play_started_ns: int | None = None
         self._last_wait_log_ns = 0
+        self._allow_live = bool(getattr(ns, 'allow_live_graph', False))
+        self._started_ns = time.monotonic_ns()
+        self._last_graph_check_ns = 0
 
         self._topic_pubs = {}
         for topic in replay.topics.values():
@@ -190,6 +214,11 @@ class BagPlayNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         timing = 'as fast as possible' if self._fast else f'rate {ns.rate:g}'
         waiting = f', waiting for {self._wait_for} subscriber(s)' if self._wait_for else ''
+        protected = sorted(name for name, why in replay.excluded.items()
+                           if why.startswith('protected'))
+        if protected:
+            self.get_logger().warning(f'not replaying {", ".join(protected)} (protected: '
+                                      '--allow-actuation replays them)')
         self.get_logger().info(
             f'bag_play ready: {replay.path}, {len(self._topic_pubs)} topics, {timing}, '
             f'{(replay.stop_ns - replay.start_ns) / NS_PER_S:.3f} s of bag'
@@ -225,10 +254,38 @@ class BagPlayNode(Node):
                 f'replay, {self._published} messages published')
 
     # ---- playing ----------------------------------------------------------------------------
+    def _live_rig_nodes(self, now: int) -> list[str] | None:
+        """The rig's nodes on the domain (None: not due for a look yet)."""
+        if now - self._last_graph_check_ns < LIVE_GRAPH_CHECK_S * NS_PER_S:
+            return None
+        self._last_graph_check_ns = now
+        return sorted(f'{ns.rstrip("/")}/{name}'
+                      for name, ns in self.get_node_names_and_namespaces()
+                      if name in RIG_NODES)
+
+    def _refuse_live_graph(self, now: int) -> bool:
+        """True (and done, exit 2) when a rig node is on the domain and that was not allowed."""
+        if self._allow_live or self._state == 'done':
+            return False
+        live = self._live_rig_nodes(now)
+        if not live:
+            return False
+        self.get_logger().error(
+            f'bag_play refused: a live rig is on this domain ({", ".join(live)}); replaying '
+            'onto it could fake its inputs. Use another ROS_DOMAIN_ID, or --allow-live-graph')
+        self._state = 'done'
+        if not self.done.done():
+            self.done.set_result(EXIT_LIVE_GRAPH)
+        return True
+
     def _on_tick(self) -> None:
         now = time.monotonic_ns()
+        if self._refuse_live_graph(now):
+            return
         if self._state == 'waiting':
-            if self._subscribers_ready(now):
+            discovering = not self._allow_live and \
+                now - self._started_ns < LIVE_GRAPH_DISCOVERY_S * NS_PER_S
+            if not discovering and self._subscribers_ready(now):
                 self._state = 'paused'
                 if not self._hold_paused:
                     self._start_playing()
@@ -350,7 +407,8 @@ def main(args: list[str] | None = None) -> int:
         check_args(ns)
         replay = open_replay(ns.bag, topics=ns.topics, exclude=ns.exclude, remap=ns.remap,
                              start_offset_s=ns.start_offset, stop_offset_s=ns.stop_offset,
-                             skip_clock=ns.clock is not None)
+                             skip_clock=ns.clock is not None,
+                             allow_actuation=ns.allow_actuation)
         PlaybackClock(replay.start_ns, None if ns.as_fast_as_possible else ns.rate)
     except ReplayError as err:
         print(f'bag_play: {err}', file=sys.stderr)
