@@ -299,3 +299,70 @@ def test_bad_construction_and_the_pure_helpers(log, tmp_path):
     (tmp_path / 'sgi_20260301-123005_1').mkdir()  # the next name is taken: skipped
     second, counter = next_bag_path(tmp_path, 'sgi', counter, now)
     assert (second, counter) == (tmp_path / 'sgi_20260301-123005_2', 3)
+
+
+class DyingBag(BagWriter):
+    """The real writer whose ``die_at``-th write raises what no bag operation is expected to
+    raise (a bug, a library's surprise): the writer thread itself ends."""
+
+    die_at = 100
+
+    def write(self, *args, **kwargs) -> None:
+        if self.message_count == DyingBag.die_at:
+            raise RuntimeError('mcap internal state broken')
+        super().write(*args, **kwargs)
+
+
+def test_a_dead_writer_thread_is_reported_failed_with_the_reason(log, tmp_path):
+    """The writer thread died and recorder/status went on saying 'recording' with a frozen
+    count; now the status says failed with the reason, counts what was received but not
+    written, and the bag is closed readable."""
+    session = RecorderSession(10_000, log, bag_factory=DyingBag, command_timeout_s=10.0)
+    try:
+        session.add_topic(IMU)
+        bag = session.start(tmp_path / 'bag', 0.05, 4096)
+        offer_imu(session, 0, 300)
+        assert wait_until(lambda: session.status()['state'] == 'failed', 10), session.status()
+        status = session.status()
+        assert status['recording'] is False and status['bag'] == str(bag)
+        assert 'writer thread died: RuntimeError: mcap internal state broken' in \
+            status['failure']
+        assert status['received'] == 300 and status['messages'] == 100
+        assert session.health()[0] == 'ERROR'
+        assert session.diagnostic_values()['messages_received_in_bag'] == '300'
+        assert any('writer thread died' in e for e in log.errors), log.errors
+        # The bag holds what was written before, readable without recovery.
+        assert [sample_index(m.msg) for m in read_rosbags(bag)] == list(range(100))
+        with pytest.raises(BagCloseError, match='writer thread died'):
+            session.stop()
+        # Later starts are refused at once with the reason (no 10 s command timeout).
+        with pytest.raises(BagOpenError, match='writer thread died'):
+            session.start(tmp_path / 'next', 0.5, 786432)
+        # A RecorderStatus record carries all of it.
+        from sgi_common.records import RecorderStatus
+
+        record = RecorderStatus(**session.status())
+        assert record.state == 'failed' and record.received == 300
+    finally:
+        session.shutdown()
+
+
+def test_status_counts_received_and_written_per_bag(session, tmp_path):
+    from sgi_common.records import RecorderStatus
+
+    session.add_topic(IMU)
+    session.add_topic(BIAS)
+    session.offer(BIAS.name, serialize_message(String(data='{"b": 1}')), T0_NS, T0_NS)
+    assert RecorderStatus(**session.status()).state == 'idle'
+    session.start(tmp_path / 'one', 0.5, 786432)
+    offer_imu(session, 0, 40)
+    assert wait_until(lambda: session.status()['messages'] == 41, 10)
+    status = session.status()
+    # The latched replay counts on both sides: a complete bag has messages == received.
+    assert (status['state'], status['received'], status['failure']) == ('recording', 41, None)
+    assert session.stop() == 41
+    session.start(tmp_path / 'two', 0.5, 786432)
+    offer_imu(session, 0, 5)
+    assert wait_until(lambda: session.status()['messages'] == 6, 10)
+    assert session.status()['received'] == 6  # per bag, not since the session started
+    session.stop()

@@ -16,7 +16,17 @@ subclass whose message names the bag and the reason. A write that fails while re
 cannot raise to anyone (it happens on the writer thread), so the session abandons the bag,
 logs the first failure loudly (later ones at most every ``ERROR_LOG_PERIOD_S``), and counts:
 ``write_errors``, and ``discarded`` for the messages that arrive for the abandoned bag.
-``dropped`` counts the messages refused because the queue was full.
+``dropped`` counts the messages refused because the queue was full. If the writer thread
+itself dies (an error no bag operation is expected to raise), the session says so instead
+of pretending to record: the open bag is closed if possible (else left for
+``bag_recover``), every waiting command is answered, later starts are refused, and
+:meth:`RecorderSession.status` reports ``state`` ``failed`` with the reason.
+
+What a trial needs to decide whether its bag is complete is in :meth:`~RecorderSession.status`
+(the ``recorder/status`` record): ``received`` (messages received for the open or last bag,
+its latched replays included), ``messages`` (written into it), ``dropped`` (in total),
+``state`` and ``failure``. The bag holds every message it received when ``state`` never was
+``failed``, ``dropped`` did not grow and ``messages`` reached ``received`` by the stop.
 """
 
 from __future__ import annotations
@@ -198,6 +208,8 @@ class RecorderSession:
         # producer for received/dropped); reading them from another thread is safe under
         # the GIL.
         self._received = 0
+        self._received_at_open = 0  # _received when the open (or last) bag was opened
+        self._opened_with = 0       # latched messages written into it at the open
         self._dropped = 0
         self._written_in_bag = 0
         self._written_total = 0
@@ -205,6 +217,7 @@ class RecorderSession:
         self._write_errors = 0
         self._discarded = 0
         self._bag_failed = False  # set by the writer thread when it abandons the open bag
+        self._thread_failure = ''  # why the writer thread died ('' while it runs)
         self._metadata_in_bag: list[str] = []
         self._last_error = ''
         self._last_error_logged = -float('inf')
@@ -242,12 +255,36 @@ class RecorderSession:
             dropped=self._dropped, write_errors=self._write_errors,
             discarded=self._discarded, queue_depth=self._queue.qsize())
 
+    @property
+    def failure(self) -> str:
+        """Why the session cannot record (the writer thread died, or the open bag was
+        abandoned after a write error); '' when it can."""
+        if self._thread_failure:
+            return self._thread_failure
+        if not self._thread.is_alive() and not self._stopped:
+            return 'writer thread is not running'
+        if self._recording and self._bag_failed:
+            return f'bag abandoned after a write error: {self._last_error}'
+        return ''
+
+    @property
+    def received_in_bag(self) -> int:
+        """Messages received for the open (or last) bag: its latched replays plus every
+        message offered while it was open, written or not."""
+        return self._opened_with + self._received - self._received_at_open
+
     def status(self) -> dict[str, Any]:
-        """The ``recorder/status`` JSON object."""
-        # A bag abandoned after a write error is not recording, whatever was requested.
-        return {'recording': self._recording and not self._bag_failed, 'bag': self._bag_path,
+        """The ``recorder/status`` JSON object (the fields of sgi_common.records'
+        RecorderStatus)."""
+        failure = self.failure
+        # A bag abandoned after a write error, or a dead writer, is not recording, whatever
+        # was requested.
+        recording = self._recording and not failure
+        state = 'failed' if failure else 'recording' if recording else 'idle'
+        return {'recording': recording, 'bag': self._bag_path,
                 'messages': self._written_in_bag, 'dropped': self._dropped,
-                'metadata': list(self._metadata_in_bag)}
+                'metadata': list(self._metadata_in_bag), 'state': state,
+                'received': self.received_in_bag, 'failure': failure or None}
 
     def health(self) -> tuple[str, str]:
         """(``'OK'``/``'WARN'``/``'ERROR'``, message) for a diagnostics status."""
@@ -257,6 +294,8 @@ class RecorderSession:
             level, message = 'WARN', f'{message}; {self._dropped} dropped'
         if self._write_errors:
             level, message = 'ERROR', f'{message}; write error: {self._last_error}'
+        if self._thread_failure:
+            level, message = 'ERROR', f'{message}; {self._thread_failure}'
         return level, message
 
     def diagnostic_values(self) -> dict[str, str]:
@@ -269,7 +308,9 @@ class RecorderSession:
             'messages_dropped': str(c.dropped), 'bytes_written': str(c.bytes_total),
             'queue_depth': str(c.queue_depth), 'topics': str(len(self._topic_names)),
             'write_errors': str(c.write_errors),
-            'messages_discarded_after_error': str(c.discarded)}
+            'messages_discarded_after_error': str(c.discarded),
+            'messages_received_in_bag': str(self.received_in_bag),
+            'failure': self.failure}
 
     # ------------------------------------------------------------------ producer side
     def add_topic(self, topic: RecordedTopic) -> None:
@@ -325,13 +366,18 @@ class RecorderSession:
         if self._recording:
             raise AlreadyRecordingError(self._bag_path)
         path = Path(path)
+        if self.failure:
+            raise BagOpenError(path, self.failure)
         records = [(name, dict(data)) for name, data in metadata] + self._pending_metadata
         cmd = _Command('open', (path, float(flush_period_s), int(chunk_size),
                                 self._latched_snapshot(), records))
+        # offer() counts nothing while not recording: this snapshot is exact.
+        received_at_open = self._received
         self._enqueue(cmd, wait=True)
         if cmd.error is not None:
             raise BagOpenError(path, cmd.error)
         self._pending_metadata.clear()
+        self._received_at_open = received_at_open
         self._recording = True
         self._bag_path = str(path)
         return path
@@ -345,9 +391,13 @@ class RecorderSession:
         if not self._recording:
             raise NotRecordingError()
         self._recording = False
+        path = self._bag_path
+        if self._thread_failure:
+            self._bag_path = None
+            raise BagCloseError(path, self._thread_failure)
         cmd = _Command('close')
         self._enqueue(cmd, wait=True)
-        path, self._bag_path = self._bag_path, None
+        self._bag_path = None
         if cmd.error is not None:
             raise BagCloseError(path, cmd.error)
         return int(cmd.result)
@@ -362,6 +412,11 @@ class RecorderSession:
             return None
         self._stopped = True
         self._recording = False
+        if self._thread_failure:
+            path, self._bag_path = self._bag_path, None
+            if path is not None:
+                raise BagCloseError(path, self._thread_failure)
+            return None
         cmd = _Command('stop-thread')
         self._enqueue(cmd, wait=True)
         self._thread.join(timeout=self._command_timeout_s)
@@ -377,6 +432,9 @@ class RecorderSession:
                 for data, log_ns, pub_ns in cache]
 
     def _enqueue(self, cmd: _Command, wait: bool) -> None:
+        if self._thread_failure:
+            cmd.error = self._thread_failure
+            return
         try:
             self._queue.put(('cmd', cmd), timeout=self._command_timeout_s)
         except queue.Full:
@@ -391,53 +449,88 @@ class RecorderSession:
         bag: BagWriter | None = None
         topics: dict[str, RecordedTopic] = {}
         in_bag: set[str] = set()  # topics the open bag has a channel for
+        cmd: _Command | None = None
+        try:
+            while True:
+                cmd = None
+                try:
+                    item = self._queue.get(timeout=self._idle_poll_s)
+                except queue.Empty:
+                    item = None
+                if item is None:
+                    if bag is not None:
+                        bag = self._guarded(bag, bag.maybe_flush)
+                    continue
+                if item[0] == 'msg':
+                    _, topic, data, log_ns, pub_ns = item
+                    if bag is None or topic not in in_bag:
+                        # The bag failed, or the topic's schema could not be built: both logged.
+                        self._discarded += 1
+                        continue
+                    bag = self._guarded(bag, bag.write, topic, data, log_ns, pub_ns)
+                    if bag is not None:
+                        self._written_in_bag += 1
+                        self._written_total += 1
+                        self._bytes_total += len(data)
+                    continue
+                cmd = item[1]
+                if cmd.kind == 'stop-thread':
+                    if bag is not None:
+                        self._close_bag(bag, cmd)
+                    cmd.done.set()
+                    return
+                if cmd.kind == 'topic':
+                    entry = cmd.args[0]
+                    topics[entry.name] = entry
+                    if bag is not None and self._add_topic(bag, entry):
+                        in_bag.add(entry.name)
+                elif cmd.kind == 'open':
+                    bag, in_bag = self._open_bag(cmd, topics)
+                elif cmd.kind == 'metadata':
+                    if bag is not None:
+                        name, data = cmd.args
+                        bag = self._guarded(bag, bag.add_metadata, name, data)
+                        if bag is not None:
+                            self._metadata_in_bag.append(name)
+                elif cmd.kind == 'close':
+                    if bag is None:
+                        cmd.error = self._last_error or 'no bag open'
+                    else:
+                        self._close_bag(bag, cmd)
+                        bag = None
+                cmd.done.set()
+        except Exception as err:  # noqa: BLE001 - reported: the thread must not die silently
+            self._writer_died(err, bag, cmd)
+
+    def _writer_died(self, err: Exception, bag: BagWriter | None,
+                     cmd: _Command | None) -> None:
+        """The writer thread met an error no bag operation should raise: make the open bag
+        readable if possible, record why (status: failed), and answer every command still
+        waiting."""
+        failure = f'writer thread died: {type(err).__name__}: {err}'
+        self._log.error(f'{failure}; nothing more is written (the recorder must be restarted)')
+        if bag is not None:
+            try:
+                bag.close()
+            except Exception as close_err:  # noqa: BLE001 - reported; the bag stays recoverable
+                self._log.error(f'closing the bag after the writer died failed '
+                                f'({type(close_err).__name__}: {close_err}): run bag_recover')
+                bag.abort()
+        # Set only now: whoever sees the failure finds the bag closed already.
+        self._thread_failure = failure
+        if cmd is not None:  # the command being carried out when it died
+            cmd.error = failure
+            cmd.done.set()
         while True:
             try:
-                item = self._queue.get(timeout=self._idle_poll_s)
+                item = self._queue.get_nowait()
             except queue.Empty:
-                item = None
-            if item is None:
-                if bag is not None:
-                    bag = self._guarded(bag, bag.maybe_flush)
-                continue
-            if item[0] == 'msg':
-                _, topic, data, log_ns, pub_ns = item
-                if bag is None or topic not in in_bag:
-                    # The bag failed, or the topic's schema could not be built: both logged.
-                    self._discarded += 1
-                    continue
-                bag = self._guarded(bag, bag.write, topic, data, log_ns, pub_ns)
-                if bag is not None:
-                    self._written_in_bag += 1
-                    self._written_total += 1
-                    self._bytes_total += len(data)
-                continue
-            cmd: _Command = item[1]
-            if cmd.kind == 'stop-thread':
-                if bag is not None:
-                    self._close_bag(bag, cmd)
-                cmd.done.set()
                 return
-            if cmd.kind == 'topic':
-                entry = cmd.args[0]
-                topics[entry.name] = entry
-                if bag is not None and self._add_topic(bag, entry):
-                    in_bag.add(entry.name)
-            elif cmd.kind == 'open':
-                bag, in_bag = self._open_bag(cmd, topics)
-            elif cmd.kind == 'metadata':
-                if bag is not None:
-                    name, data = cmd.args
-                    bag = self._guarded(bag, bag.add_metadata, name, data)
-                    if bag is not None:
-                        self._metadata_in_bag.append(name)
-            elif cmd.kind == 'close':
-                if bag is None:
-                    cmd.error = self._last_error or 'no bag open'
-                else:
-                    self._close_bag(bag, cmd)
-                    bag = None
-            cmd.done.set()
+            if item[0] == 'msg':
+                self._discarded += 1
+            else:
+                item[1].error = failure
+                item[1].done.set()
 
     def _add_topic(self, bag: BagWriter, entry: RecordedTopic) -> bool:
         """Give the bag a channel for ``entry``; a topic whose schema fails is left out."""
@@ -468,6 +561,7 @@ class RecorderSession:
             bag.abort()
             return None, set()
         self._written_in_bag = bag.message_count
+        self._opened_with = bag.message_count
         self._written_total += bag.message_count
         self._metadata_in_bag = [name for name, _ in metadata]
         self._last_error = ''
