@@ -237,3 +237,14 @@ def test_an_invalid_trial_past_the_rerun_bound_counts_as_a_failure(tmp_path):
     assert runner.ran == ['001_b2-off_r01', '001_b2-off_r01']
     assert not is_finished(tmp_path, plan_trials(campaign.plan)[0])
     assert campaign.failures == 1 and campaign.state.invalid_reruns == 1
+
+
+@pytest.mark.parametrize('condition, field', [
+    ({'mode': 'threshold', 'omega_start_dps': []}, 'omega_start_dps'),
+    ({'mode': 'off', 'ballast_units': []}, 'ballast_units')])
+def test_an_empty_list_for_a_condition_field_is_refused_naming_it(condition, field):
+    """``omega_start_dps: []`` expanded to no trial at all: the condition vanished from the
+    campaign without a word."""
+    data = {**SMALL, 'conditions': [{'mode': 'off'}, condition]}
+    with pytest.raises(CampaignConfigError, match=f'condition 2: {field} is an empty list'):
+        parse_campaign(data)

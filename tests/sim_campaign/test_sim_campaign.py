@@ -261,3 +261,11 @@ def test_shipped_campaigns_parse_and_use_one_bed_per_repetition():
     assert {c.mode for c in paper.plan.conditions} == {'off', 'threshold', 'on'}
     omegas = {c.omega_start_dps for c in paper.plan.conditions if c.mode == 'threshold'}
     assert min(omegas) < 60.0 and max(omegas) > 80.0
+
+
+def test_an_empty_list_for_a_condition_field_is_refused_naming_it(tmp_path):
+    path = _write(tmp_path, "repetitions: 1\nconditions: [{ballast_units: 2, mode: 'off'}, "
+                            '{ballast_units: 2, mode: threshold, omega_start_dps: []}]\n'
+                            'sim: {plant: scripted}\n')
+    with pytest.raises(SimCampaignError, match='omega_start_dps is an empty list'):
+        load_sim_campaign(path)

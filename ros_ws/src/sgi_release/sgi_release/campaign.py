@@ -112,6 +112,12 @@ def parse_campaign(data: object, source: str = '<campaign>',
             raise CampaignConfigError(
                 f'{source}: condition {number} {entry!r} must be a mapping of '
                 f'{sorted(_CONDITION_KEYS)}')
+        empty = sorted(key for key, value in entry.items() if value == [])
+        if empty:
+            # An empty list expanded to no trials at all: the condition vanished silently.
+            raise CampaignConfigError(
+                f'{source}: condition {number}: {", ".join(empty)} is an empty list (it '
+                'would run no trial of this condition); give at least one value')
         omegas = entry.get('omega_start_dps', 70.0)
         for omega in omegas if isinstance(omegas, list) else [omegas]:
             fields = {'placement': default_placement, **entry, 'omega_start_dps': omega}
