@@ -11,7 +11,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- python3-zstandard and python3-lz4: keys of ../../rosdep.yaml (rosdistro has none) -->
   <exec_depend>python3-zstandard</exec_depend>
+  <!-- mcap reads lz4-compressed chunks with it -->
+  <exec_depend>python3-lz4</exec_depend>
+  <!-- From PyPI (no rosdep key; requirements-lab.txt installs them): mcap, mcap-ros2-support -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -19,7 +19,7 @@
   <exec_depend>sgi_release</exec_depend>
   <exec_depend>sgi_sim</exec_depend>
   <exec_depend>ros2launch</exec_depend>
-  <!-- From PyPI, optional (no rosdep key; version in requirements.txt): foxglove-sdk -->
+  <!-- From PyPI, optional (no rosdep key; requirements-lab.txt installs it): foxglove-sdk -->
 
   <test_depend>python3-pytest</test_depend>
 

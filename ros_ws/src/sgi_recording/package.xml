@@ -18,8 +18,10 @@
   <depend>geometry_msgs</depend>
   <depend>rosgraph_msgs</depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- python3-zstandard and python3-lz4: keys of ../../rosdep.yaml (rosdistro has none) -->
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
+  <!-- From PyPI (no rosdep key; requirements-lab.txt installs them): mcap, mcap-ros2-support, rosbags -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -23,8 +23,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- python3-zstandard and python3-lz4: keys of ../../rosdep.yaml (rosdistro has none) -->
   <exec_depend>python3-zstandard</exec_depend>
-  <!-- From PyPI (no rosdep key; versions in requirements.txt): mcap, mcap-ros2-support, rosbags -->
+  <!-- From PyPI (no rosdep key; requirements-lab.txt installs them): mcap, mcap-ros2-support, rosbags -->
 
   <test_depend>python3-pytest</test_depend>
 

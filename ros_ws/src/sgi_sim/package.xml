@@ -25,7 +25,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <!-- From PyPI (no rosdep key; versions in requirements.txt): lammps (benchmark only) -->
+  <!-- From PyPI (no rosdep key; requirements.txt pins it): lammps (benchmark and tests only) -->
 
   <test_depend>python3-pytest</test_depend>
 
