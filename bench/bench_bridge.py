@@ -7,9 +7,14 @@ samples published per second, published/expected, missing, duplicates, sample-to
 latency (subscriber receive time minus the emulator's true sample time), stamp error
 (|stamp - truth|), the pump command round trip (``pump/command`` published -> duty visible
 in ``GET /info``) and the bridge's CPU time per 1000 samples (/proc/<pid>/stat).
-Writes the ``bridge`` section of docs/BENCHMARKS.md.
+Then the fault timeline (``sgi_bridge.demo.run_fault_timeline``): a board with contract
+1.1's loop jitter through a reboot with a ``t_us`` wrap, slow replies, bad rows, 5xx, an
+outage and oversized bodies, healthy stretches between; per phase the published fraction of
+the samples the board took and the stamp error. Writes the ``bridge`` section of
+docs/BENCHMARKS.md.
 
-Run: ``cd /work/main && source scripts/env.sh && python bench/bench_bridge.py [--seconds 60]``
+Run from the repository root: ``source scripts/env.sh && python bench/bench_bridge.py
+[--seconds 60]``
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
 
 from _report import update_section  # noqa: E402
-from sgi_bridge.demo import run_session  # noqa: E402
+from sgi_bridge.demo import run_fault_timeline, run_session  # noqa: E402
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -104,10 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seconds-500', type=float, default=None,
                         help='measured time of the 500 Hz session, s (default seconds / 3)')
     parser.add_argument('--pump-commands', type=int, default=40)
+    parser.add_argument('--phase-s', type=float, default=4.0,
+                        help='length of each phase of the fault timeline, s (default 4)')
     parser.add_argument('--no-write', action='store_true', help='print only')
     ns = parser.parse_args(argv)
     seconds_500 = ns.seconds_500 if ns.seconds_500 is not None else max(ns.seconds / 3, 5.0)
     rows = []
+    load_before = ' '.join(Path('/proc/loadavg').read_text().split()[:3])
     for rate_hz, seconds in ((500, seconds_500), (1000, ns.seconds)):
         result = run_session(rate_hz=rate_hz, seconds=seconds, drift_ppm=50.0, jitter_ms=2.0,
                              pump_commands=ns.pump_commands)
@@ -157,7 +165,30 @@ def main(argv: list[str] | None = None) -> int:
     for knob, values in by_fault.items():
         lines.append(f'| {knob} = 1 | {_pct(values, 50):.0f} / {max(values):.0f} ms | '
                      f'{len(values)} |')
-    lines += ['', 'Machine load while measuring (1/5/15 min): '
+    timeline = run_fault_timeline(rate_hz=500, phase_s=ns.phase_s)
+    lines += ['', f'Fault timeline (500 Hz, loop jitter of contract 1.1, 50 ppm drift, 2 ms '
+              f'reply jitter; each phase {ns.phase_s:g} s; a sample belongs to the phase its '
+              'true time falls in; valid = every sample the board took, since the ring is '
+              'never damaged; bridge_node defaults):', '',
+              '| phase | published / valid | stamp error p50 / p99 / max |',
+              '|---|---|---|']
+    for p in [*timeline.phases, timeline.healthy]:
+        e = p.stamp_error_ms
+        name = f'**{p.name}**' if p is timeline.healthy else p.name
+        lines.append(f'| {name} | {p.published} / {p.valid} '
+                     f'({100 * p.published_fraction:.2f} %) | '
+                     f'{e[0]:.3f} / {e[1]:.3f} / {e[2]:.3f} ms |')
+    d = timeline.bridge_diagnostics
+    lines += ['', f'Whole timeline: published twice {timeline.duplicates}, stamps not '
+              f'increasing {timeline.stamps_not_increasing}, samples the board took after '
+              f'the last fetch before its reboot (gone with its ring, not counted) '
+              f'{timeline.lost_in_reboot}; bridge diagnostics: dropped by '
+              f'ring {d.get("dropped by ring", "?")}, lost on link '
+              f'{d.get("lost on link", "?")}, rejected {d.get("rejected total", "?")}, '
+              f'reboots seen {d.get("reboots seen", "?")}, stamps nudged '
+              f'{d.get("stamps nudged", "?")}.']
+    print('\n'.join(lines[-len(timeline.phases) - 6:]), flush=True)
+    lines += ['', f'Machine load (1/5/15 min) before: {load_before}; after: '
               + ' '.join(Path('/proc/loadavg').read_text().split()[:3]) + '.']
     markdown = '\n'.join(lines)
     print(markdown)

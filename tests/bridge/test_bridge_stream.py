@@ -25,7 +25,8 @@ def test_stream_complete_monotonic_and_close_to_truth(rate_hz, launcher, emulato
 
     truth_path = tmp_path / 'truth.csv'
     emulator, url = emulator_process.start_intruder(
-        '--rate-hz', str(rate_hz), '--drift-ppm', '50', '--jitter-ms', '2', '--seed', '3',
+        '--rate-hz', str(rate_hz), '--drift-ppm', '50', '--jitter-ms', '2', '--loop-jitter',
+        '--seed', '3',
         '--token', TOKEN, '--truth-file', str(truth_path))
     recorder = ImuStreamRecorder(ros_node.node)
     bridge = launcher.ros_run('sgi_bridge', 'bridge_node',
@@ -43,12 +44,14 @@ def test_stream_complete_monotonic_and_close_to_truth(rate_hz, launcher, emulato
     assert wait_until(lambda: (boot_id, last_seq) in read_truth_file(truth_path), 5)
     stats = analyze_stream(imu, refs, read_truth_file(truth_path))
 
-    assert stats.published_fraction >= 0.99, stats.summary()
+    # A jittered board (contract 1.1 timing): every sample is valid and published.
+    assert stats.published_fraction >= 0.999, stats.summary()
     assert stats.duplicates == 0 and stats.stamps_not_increasing == 0, stats.summary()
     assert stats.unmatched == 0, stats.summary()
-    # Loose: on 2 shared cores under load every sync exchange can be delayed by ms; the
-    # benchmark measures the real figure (p99 < 1 ms on a quiet machine).
-    assert stats.stamp_error_ms[1] < 10.0, stats.summary()
+    # Loose for 2 shared cores (the benchmark measures: p99 < 1 ms). Under load the old
+    # midpoint fit followed the one-sided delays of the sync replies (p99 17 ms on CI with
+    # 360 ms latency); the interval intersection is bounded by the prompt legs.
+    assert stats.stamp_error_ms[1] < 3.0, stats.summary()
 
     assert bridge.stop() == 0
     assert emulator.stop() == 0
@@ -116,3 +119,90 @@ def test_stream_check_counts_duplicates_gaps_and_backward_stamps():
     assert stats.expected == 10 and stats.unique_seqs == 6 and stats.missing == 4
     assert stats.stamp_error_ms[0] == pytest.approx(0.0001)
     assert stats.latency_ms[2] == pytest.approx(0.5)
+
+
+@pytest.mark.ros
+def test_fault_timeline_healthy_stretches_complete_and_close_to_truth(tmp_path):
+    # A jittered board through a reboot with a t_us wrap, slow replies, bad rows, 5xx, an
+    # outage and oversized bodies (the bridge benchmark's timeline, 1 s phases). Before,
+    # the half-period rule refused jittered rows in every stretch and stamps followed the
+    # one-sided delays of the slow replies.
+    from sgi_bridge.demo import run_fault_timeline
+
+    result = run_fault_timeline(rate_hz=500, phase_s=1.0, seed=2, workdir=tmp_path,
+                                log=lambda line: None)
+    table = '; '.join(f'{p.name} {p.published}/{p.valid} p99 {p.stamp_error_ms[1]:.2f} ms'
+                      for p in result.phases)
+    assert result.duplicates == 0 and result.stamps_not_increasing == 0, table
+    healthy = result.healthy
+    assert healthy.valid > 3000 and healthy.published_fraction >= 0.999, table
+    by_name = {p.name: p for p in result.phases}
+    # Outage and reboot: the ring's backlog is fetched afterwards, nothing of them lost.
+    for name in ('outage', 'reboot with t_us wrap', 'slow replies', '5xx'):
+        assert by_name[name].published_fraction >= 0.999, table
+    # Loose for 2 shared cores (the benchmark measures p99 < 1 ms).
+    assert healthy.stamp_error_ms[1] < 3.0, table
+    assert result.bridge_exit_code == 0
+
+
+class _Sink:
+    def __init__(self):
+        self.samples: list[tuple[str, int, int]] = []  # (boot_id, seq, stamp_ns)
+        self.lines: list[str] = []
+
+    def publish_samples(self, samples, stamps_ns, scale, boot_id):
+        self.samples.extend((boot_id, s.seq, st) for s, st in zip(samples, stamps_ns,
+                                                                  strict=True))
+
+    def publish_state(self, battery_v, pump_duty):
+        pass
+
+    def publish_triggered(self, record):
+        pass
+
+    def publish_gyro_bias(self, record):
+        pass
+
+    def log(self, level, text):
+        self.lines.append(f'{level}: {text}')
+
+
+def test_the_rings_backlog_is_published_at_start_and_after_a_reboot():
+    # The board ran 1.5 s before the bridge: its ring (2048) still holds them all. The
+    # bridge used to ask for the newest 256 samples first and lost the seconds before them.
+    import numpy as np
+    from sgi_bridge.bridge_config import BridgeConfig
+    from sgi_bridge.bridge_worker import BridgeWorker
+    from sgi_bridge.emulator import IntruderEmulator, IntruderEmulatorConfig
+
+    emulator = IntruderEmulator(IntruderEmulatorConfig(rate_hz=1000, seed=9, drift_ppm=40.0,
+                                                       loop_jitter=True)).start()
+    sink = _Sink()
+    worker = None
+    try:
+        assert wait_until(lambda: emulator.newest_seq >= 1500, 20)
+        worker = BridgeWorker(BridgeConfig.from_parameters({'device_url': emulator.url}),
+                              sink)
+        worker.start()
+        first_boot = emulator.boot_id
+        assert wait_until(lambda: len(sink.samples) > 2500, 20)
+        second_boot = emulator.reboot()
+        assert wait_until(lambda: sum(b == second_boot for b, _, _ in sink.samples) > 500, 20)
+    finally:
+        if worker is not None:
+            worker.stop()
+        emulator.stop()
+    # From the oldest buffered, none missing: seq 1 when the ring held more than one reply
+    # (no ``after`` reaches seq 0, the contract's ``after`` is exclusive), seq 0 after the
+    # reboot (the whole ring fits one reply).
+    for boot, first in ((first_boot, 1), (second_boot, 0)):
+        seqs = [s for b, s, _ in sink.samples if b == boot]
+        assert seqs == list(range(first, first + len(seqs))), (boot, seqs[:5])
+    stamps = np.array([st for _, _, st in sink.samples])
+    truth = np.array([emulator.true_sample_time_ns(s, b) for b, s, _ in sink.samples])
+    assert np.all(np.diff(stamps) > 0)
+    # The backlog is stamped through the fit (held until five sync exchanges exist).
+    backlog = np.abs(stamps - truth)[:1500]
+    assert np.percentile(backlog, 99) < 2e6, np.percentile(backlog, 99)
+    assert worker.dropped_in_ring == 0 and worker.lost_on_link == 0
+    assert sum(worker.rejected.values()) == 0, worker.rejected

@@ -5,7 +5,9 @@ Starts a release-board emulator and an intruder emulator (scripted rotation, 1 k
 ``imu/data_raw`` + ``imu/time_reference`` for ``--seconds``, opens the magnet so the
 intruder rotates, then prints rate, published/expected, drops, duplicates and the stamp
 error against the emulator's truth; ends every process by pid.
-``bench/bench_bridge.py`` runs the same session with more measurements.
+``bench/bench_bridge.py`` runs the same session with more measurements, and
+:func:`run_fault_timeline` (a jittered board through a reboot with a ``t_us`` wrap, slow
+replies, bad rows, 5xx, an outage and oversized bodies, healthy stretches between).
 
 rclpy is imported inside functions only: the module stays importable without ROS (the
 workspace test imports every non-node module with ROS blocked).
@@ -222,6 +224,211 @@ def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50
         if spin.is_alive():
             # A spin thread still inside rclpy at interpreter exit aborts the process.
             spin.join(timeout=5.0)
+
+
+#: The faults of :func:`run_fault_timeline`, in order: (name, emulator fault knobs). A
+#: reboot is an event at the start of its phase; the other knobs hold for the phase.
+FAULT_TIMELINE: tuple[tuple[str, dict], ...] = (
+    ('reboot with t_us wrap', {}),
+    ('slow replies', {'latency_ms': 150.0, 'jitter_ms': 100.0}),
+    ('bad rows', {'rows': {'wrong_type_probability': 0.01, 'nan_probability': 0.01,
+                           'out_of_range_probability': 0.01, 'duplicate_probability': 0.01,
+                           'out_of_order_probability': 0.01}}),
+    ('5xx', {'error_probability': 0.3}),
+    ('outage', {'drop_probability': 1.0}),
+    ('oversized body', {'oversized_body_probability': 0.2}),
+)
+
+
+@dataclass
+class PhaseFigures:
+    """One phase of the fault timeline: samples the board took in it (valid: the ring is
+    never damaged), how many of them were published, stamp error of those (ms)."""
+
+    name: str
+    healthy: bool
+    valid: int
+    published: int
+    stamp_error_ms: tuple[float, float, float]  # p50, p99, max
+
+    @property
+    def published_fraction(self) -> float:
+        return self.published / self.valid if self.valid else float('nan')
+
+
+@dataclass
+class TimelineResult:
+    phases: list[PhaseFigures]
+    healthy: PhaseFigures
+    duplicates: int
+    stamps_not_increasing: int
+    #: Samples the board took after the bridge's last fetch before its reboot (not valid:
+    #: no client could have had them).
+    lost_in_reboot: int
+    bridge_diagnostics: dict[str, str] = field(default_factory=dict)
+    bridge_exit_code: int | None = None
+
+
+def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
+                       workdir: Path | None = None, log=print) -> TimelineResult:
+    """A jittered board (contract 1.1 timing, 50 ppm drift, 2 ms reply jitter) in this
+    process, ``bridge_node`` as a process, a subscriber here; healthy for ``phase_s``,
+    then each fault of :data:`FAULT_TIMELINE` for ``phase_s`` followed by ``phase_s``
+    healthy. Every sample the board took is classified by its true time into the phase it
+    fell in; healthy phases pooled give the figures the issue targets.
+    """
+    ensure_local_dds()
+    from diagnostic_msgs.msg import DiagnosticArray
+    import numpy as np
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from sgi_bridge.emulator import IntruderEmulator, IntruderEmulatorConfig
+    from sgi_bridge.emulator.faults import TransportFaults
+    from sgi_bridge.ros_conv import ImuStreamRecorder
+
+    base = {'jitter_ms': 2.0}
+    # t_us wraps 2 s into the first boot; the reboot restarts it 1 s before the wrap.
+    emulator = IntruderEmulator(IntruderEmulatorConfig(
+        rate_hz=rate_hz, drift_ppm=50.0, seed=seed, loop_jitter=True,
+        t_us_start=2**32 - 2_000_000, transport=TransportFaults(**base)))
+    tmp = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix='sgi_bridge_timeline_'))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('bridge_timeline_observer', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    recorder = ImuStreamRecorder(node)
+    diagnostics: dict[str, str] = {}
+
+    def on_diagnostics(msg) -> None:
+        for status in msg.status:
+            if status.name == 'sgi_bridge: intruder link':
+                diagnostics.clear()
+                diagnostics.update({kv.key: kv.value for kv in status.values})
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    spin_thread = threading.Thread(target=spin, daemon=True)
+    bridge: ChildProcess | None = None
+    pause = threading.Event()
+    windows: list[tuple[str, bool, int, int]] = []  # name, healthy, start_ns, end_ns
+    boots: list[tuple[str, int]] = []  # boot_id, newest seq
+    try:
+        emulator.start()
+        spin_thread.start()
+        bridge = ChildProcess([installed_executable('bridge_node'), '--ros-args', '-p',
+                               f'device_url:={emulator.url}'], tmp / 'bridge_node.log')
+        deadline = time.monotonic() + 60
+        while len(recorder.imu) < rate_hz and time.monotonic() < deadline:
+            if bridge.popen.poll() is not None:
+                raise RuntimeError(f'bridge_node exited:\n{bridge.output()[-2000:]}')
+            pause.wait(0.05)
+        if not recorder.imu:
+            raise RuntimeError(f'no samples from the bridge:\n{bridge.output()[-2000:]}')
+
+        def phase(name: str, healthy: bool) -> None:
+            start = time.time_ns()
+            pause.wait(phase_s)  # the phase being measured, not a wait for a condition
+            windows.append((name, healthy, start, time.time_ns()))
+
+        phase('healthy', True)
+        for name, knobs in FAULT_TIMELINE:
+            log(f'fault: {name}')
+            if name.startswith('reboot'):
+                boots.append((emulator.boot_id, emulator.newest_seq))
+                emulator.reboot(t_us_start=2**32 - 1_000_000)
+            rows = knobs.get('rows')
+            if rows:
+                emulator.row_faults.update(**rows)
+            transport = {k: v for k, v in knobs.items() if k != 'rows'}
+            if transport:
+                emulator.faults.update(**transport)
+            phase(name, False)
+            emulator.faults.clear()
+            emulator.faults.update(**base)
+            emulator.row_faults.clear()
+            phase('healthy', True)
+        boots.append((emulator.boot_id, emulator.newest_seq))
+        # The bridge may still be catching up after the last fault.
+        target = boots[-1]
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            imu = recorder.imu
+            key = recorder.refs.get(imu[-1][1]) if imu else None
+            if key is not None and key[0] == target[0] and key[1] >= target[1]:
+                break
+            pause.wait(0.05)
+        pause.wait(0.5)  # the last time references still in flight
+        diagnostics = dict(diagnostics)
+        bridge_code = bridge.stop()
+    finally:
+        if bridge is not None:
+            bridge.stop()
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        context.try_shutdown()
+        if spin_thread.is_alive():
+            spin_thread.join(timeout=5.0)
+        emulator.stop()
+    # Ground truth of every sample of the run, by the phase its true time fell in.
+    stamp_of: dict[tuple[str, int], int] = {}
+    duplicates = 0
+    previous = None
+    not_increasing = 0
+    for _, stamp in recorder.imu:
+        if previous is not None and stamp <= previous:
+            not_increasing += 1
+        previous = stamp
+        key = recorder.refs.get(stamp)
+        if key is None:
+            continue
+        if key in stamp_of:
+            duplicates += 1
+        stamp_of[key] = stamp
+    t0, t_end = windows[0][2], windows[-1][3]
+    per_phase: dict[int, list] = {i: [0, 0, []] for i in range(len(windows))}
+    starts = np.array([w[2] for w in windows])
+    lost_in_reboot = 0
+    for k, (boot_id, newest) in enumerate(boots):
+        fetched = max((seq for b, seq in stamp_of if b == boot_id), default=-1)
+        for seq in range(newest + 1):
+            true_ns = emulator.true_sample_time_ns(seq, boot_id)
+            if not (t0 <= true_ns < t_end):
+                continue
+            if k < len(boots) - 1 and seq > fetched:
+                # Taken in the last poll period before the reboot: gone with the board's
+                # ring before anyone could fetch them (a real reboot loses them too).
+                lost_in_reboot += 1
+                continue
+            i = int(np.searchsorted(starts, true_ns, side='right')) - 1
+            figures = per_phase[i]
+            figures[0] += 1
+            stamp = stamp_of.get((boot_id, seq))
+            if stamp is not None:
+                figures[1] += 1
+                figures[2].append(abs(stamp - true_ns) * 1e-6)
+
+    def pct(values: list[float]) -> tuple[float, float, float]:
+        if not values:
+            return (float('nan'),) * 3
+        return (float(np.percentile(values, 50)), float(np.percentile(values, 99)),
+                float(max(values)))
+
+    phases = [PhaseFigures(w[0], w[1], per_phase[i][0], per_phase[i][1], pct(per_phase[i][2]))
+              for i, w in enumerate(windows)]
+    healthy_errors = [e for i, w in enumerate(windows) if w[1] for e in per_phase[i][2]]
+    healthy = PhaseFigures('healthy stretches', True,
+                           sum(p.valid for p in phases if p.healthy),
+                           sum(p.published for p in phases if p.healthy), pct(healthy_errors))
+    return TimelineResult(phases, healthy, duplicates, not_increasing, lost_in_reboot,
+                          diagnostics, bridge_code)
 
 
 def _pump_round_trips(node, float32, client, count: int, seconds: float) -> list[float]:
