@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fixtures.devices import write_token_file
 from fixtures.processes import wait_until
 import pytest
 import yaml
@@ -24,13 +25,14 @@ def test_stream_complete_monotonic_and_close_to_truth(rate_hz, launcher, emulato
     from sgi_bridge.stream_check import analyze_stream, read_truth_file
 
     truth_path = tmp_path / 'truth.csv'
+    token_file = str(write_token_file(tmp_path, TOKEN))
     emulator, url = emulator_process.start_intruder(
         '--rate-hz', str(rate_hz), '--drift-ppm', '50', '--jitter-ms', '2', '--loop-jitter',
         '--seed', '3',
-        '--token', TOKEN, '--truth-file', str(truth_path))
+        '--token-file', token_file, '--truth-file', str(truth_path))
     recorder = ImuStreamRecorder(ros_node.node)
     bridge = launcher.ros_run('sgi_bridge', 'bridge_node',
-                              params={'device_url': url, 'token': TOKEN})
+                              params={'device_url': url, 'token_file': token_file})
     # Settle: the first second includes the initial backlog and the first sync points.
     assert wait_until(lambda: len(recorder.imu) > rate_hz, 30), bridge.output()[-3000:]
     start = len(recorder.imu)
@@ -102,7 +104,7 @@ def test_bridge_config_checks_and_never_shows_the_token():
     assert 'must be a int' in check_parameter('calibration_samples', 2.5)
     assert 'empty' in check_parameter('frame_id', ' ')
     assert 'path' in check_parameter('device_url', 'http://127.0.0.1:8080/api')
-    config = BridgeConfig.from_parameters({'token': 'hush-123', 'autonomous.duty': 0.5})
+    config = BridgeConfig.from_parameters({'autonomous.duty': 0.5}, token='hush-123')
     assert config.autonomous_duty == 0.5 and 'hush-123' not in repr(config)
     with pytest.raises(ValueError, match='autonomous.duty'):
         BridgeConfig.from_parameters({'autonomous.duty': 1.5})
