@@ -65,8 +65,9 @@ class Step(StrEnum):
 
 
 FINAL_STEPS = (Step.DONE, Step.FAILED)
-# Steps during which the controller is armed for this trial: a fault seen then spoils it.
-ARMED_STEPS = (Step.START_BAG, Step.RELEASE, Step.WAIT_REST, Step.WRITE_SUMMARY)
+# Steps during which the controller is armed for this trial: a fault seen then spoils it
+# (during ARM only once the caller knows the arm's own disarm has cleared an older fault).
+ARMED_STEPS = (Step.ARM, Step.START_BAG, Step.RELEASE, Step.WAIT_REST, Step.WRITE_SUMMARY)
 
 
 def _finite(name: str, value: float, low: float, high: float) -> float:

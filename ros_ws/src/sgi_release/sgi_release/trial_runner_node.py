@@ -105,6 +105,9 @@ class TrialRunnerNode(Node):
         self._bag_path: str | None = None
         self._bag_confirmed = False  # a status said recording into our bag
         self._bag_problems: list[str] = []
+        # controller/state faults count from the arm's own disarm on (older ones are latched
+        # records of an earlier trial, delivered in order before that disarm's state).
+        self._faults_count = False
 
         self._trigger_clients: dict[str, Client] = {
             name: self.create_client(Trigger, name) for name in (
@@ -223,7 +226,7 @@ class TrialRunnerNode(Node):
         except RecordError as exc:
             self._reject(topics.CONTROLLER_STATE.name, exc)
             return
-        if state.fault is not None:
+        if state.fault is not None and state.armed and self._faults_count:
             self.trial.on_controller_fault(state.fault, self.get_clock().now().nanoseconds,
                                            f'controller/state {state.condition}')
 
@@ -357,6 +360,7 @@ class TrialRunnerNode(Node):
             if not ok:
                 done(False, f'controller/disarm before arming: {message}')
                 return
+            self._faults_count = True
             request = SetParameters.Request()
             request.parameters = [
                 Parameter('mode', value=condition.mode.value).to_parameter_msg(),
