@@ -269,3 +269,33 @@ def test_an_empty_list_for_a_condition_field_is_refused_naming_it(tmp_path):
                             'sim: {plant: scripted}\n')
     with pytest.raises(SimCampaignError, match='omega_start_dps is an empty list'):
         load_sim_campaign(path)
+
+
+def test_an_invalid_trial_is_run_again_and_never_counted(tmp_path):
+    """The session's scheduling with the trial process replaced: an invalid trial (a
+    controller fault) is rerun at once, at most MAX_INVALID_RERUNS times, and counted."""
+    from sgi_release.campaign import MAX_INVALID_RERUNS, plan_trials
+    from sgi_sim.sim_campaign import CampaignRun
+
+    campaign = load_sim_campaign(TINY)
+    said: list[str] = []
+    run = CampaignRun(campaign, tmp_path / 'out', jobs=1, say=said.append)
+    trials = plan_trials(campaign.plan)
+    outcomes = {trials[0].trial_id: ['invalid', 'ok'],
+                trials[1].trial_id: ['invalid'] * (MAX_INVALID_RERUNS + 1)}
+    ran: list[str] = []
+
+    def fake_run_trial(trial, _domain):
+        ran.append(trial.trial_id)
+        queue = outcomes.get(trial.trial_id, ['ok'])
+        outcome = queue.pop(0) if queue else 'ok'
+        return {'outcome': outcome, 'invalid_reasons': ['controller fault imu_silence'],
+                'sim_campaign': {'wall_s': 1.0}}
+
+    run.run_trial = fake_run_trial
+    assert run.run(trials[:2], total=2, done_before=0) is False
+    assert ran.count(trials[0].trial_id) == 2
+    assert ran.count(trials[1].trial_id) == MAX_INVALID_RERUNS + 1
+    assert run.invalid_reruns == 1 + MAX_INVALID_RERUNS
+    assert run.failed == [trials[1].trial_id]
+    assert any('INVALID (not counted: controller fault imu_silence)' in s for s in said)

@@ -28,6 +28,9 @@ ok``)::
     bags/<trial_id>/         a finished trial's bag(s), logs and graph_trial output
     partial/<trial_id>/      a trial while it runs (removed and re-run after an interruption)
     failed/<trial_id>.<n>/   a failed trial's directory (re-run by the next --resume)
+    invalid/<trial_id>.<n>/  an invalid trial's directory (a controller fault, an incomplete
+                             bag: never in the report; the trial is run again at once, at
+                             most MAX_INVALID_RERUNS times, then it counts as failed)
     report/                  tables, figures, summary.md of the analysis
 
 Exit codes: 0 every trial finished and the report was written, 1 some trial failed (the
@@ -57,6 +60,7 @@ from sgi_common.durable import write_atomic
 from sgi_common.process import Supervised
 from sgi_common.side_wall import DEFAULT_GAP_M, GAP_MAX_M, WALL_SIDES, gap_is_valid
 from sgi_dem.errors import SgiSimError
+from sgi_release.campaign import MAX_INVALID_RERUNS
 import yaml
 
 PLANTS = tuple(k.value for k in PlantKind)
@@ -66,6 +70,7 @@ TRIAL_CONFIG_FILE = 'trial_config.yaml'
 BAGS_DIR = 'bags'
 PARTIAL_DIR = 'partial'
 FAILED_DIR = 'failed'
+INVALID_DIR = 'invalid'
 REPORT_DIR = 'report'
 STOP_GRACE_S = 45.0  # graph_trial ends its four processes (SIGINT, then TERM/KILL) in this
 SIM_WATCH_S = 5.0    # wall seconds between looks at sim_node's log for a fatal stop
@@ -232,6 +237,7 @@ class CampaignRun:
     say: object = print
     running: dict[str, _Running] = field(default_factory=dict)
     failed: list[str] = field(default_factory=list)
+    invalid_reruns: int = 0  # invalid trials run again this session
     durations_s: list[float] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _stopping: threading.Event = field(default_factory=threading.Event)
@@ -305,6 +311,13 @@ class CampaignRun:
                                    'bed_seed': self.campaign.bed_seed(trial.repetition),
                                    'plant': self.campaign.sim.plant, 'wall_s': round(wall, 1),
                                    'ros_domain_id': domain_id, 'exit_code': code}
+        if summary.get('outcome') == 'invalid':
+            # Ran to the end, but no measurement: kept aside, never in bags/ or the report.
+            kept = self.out / INVALID_DIR
+            kept.mkdir(parents=True, exist_ok=True)
+            n = len(list(kept.glob(f'{trial.trial_id}.*'))) + 1
+            os.replace(work, kept / f'{trial.trial_id}.{n}')
+            return summary
         if summary.get('outcome') != 'ok' or code != 0:
             summary['outcome'] = 'failed'
             failed_dir = self.out / FAILED_DIR
@@ -370,7 +383,18 @@ class CampaignRun:
         def one(trial) -> dict:
             domain = slots.get()
             try:
-                return self.run_trial(trial, domain)
+                for rerun in range(MAX_INVALID_RERUNS + 1):
+                    summary = self.run_trial(trial, domain)
+                    if summary.get('outcome') != 'invalid':
+                        return summary
+                    reasons = '; '.join(str(r) for r in summary.get('invalid_reasons') or [])
+                    if rerun < MAX_INVALID_RERUNS:
+                        with self._lock:
+                            self.invalid_reruns += 1
+                        self.say(f'{trial.trial_id} INVALID (not counted: {reasons}): running '
+                                 f'it again ({rerun + 1} of at most {MAX_INVALID_RERUNS})')
+                return {**summary, 'outcome': 'failed', 'failed_step': 'invalid',
+                        'failure': f'invalid {MAX_INVALID_RERUNS + 1} times: {reasons}'}
             finally:
                 slots.put(domain)
 
@@ -491,7 +515,9 @@ def results_block(campaign: SimCampaign, out: Path, report, command: str) -> str
         lines.append(f'- session {sess["utc"]}: {sess["trials_run"]} trial(s) in '
                      f'{sess["trials_wall_s"]:.0f} s wall with --jobs {sess["jobs"]}, beds '
                      f'{sess["beds_wall_s"]:.0f} s (seeds {sess["bed_seeds"]}), '
-                     f'{sess["trials_failed"]} failed.')
+                     f'{sess["trials_failed"]} failed'
+                     + (f', {sess["invalid_reruns"]} invalid run again'
+                        if sess.get('invalid_reruns') else '') + '.')
     failed = sorted(p.name for p in (out / FAILED_DIR).glob('*')) \
         if (out / FAILED_DIR).is_dir() else []
     if failed:
@@ -636,10 +662,13 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     trials_wall = time.monotonic() - trials_started
     say(f'trials: {len(pending) - len(runner.failed)} run in {trials_wall:.1f} s wall '
-        f'({ns.jobs} job(s)); beds {bed_wall:.1f} s; total {time.monotonic() - started:.1f} s')
+        f'({ns.jobs} job(s)); beds {bed_wall:.1f} s; total {time.monotonic() - started:.1f} s'
+        + (f'; {runner.invalid_reruns} invalid trial(s) run again (in {INVALID_DIR}/)'
+           if runner.invalid_reruns else ''))
     log_session(out, {'utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
                       'jobs': ns.jobs, 'trials_run': len(pending) - len(runner.failed),
-                      'trials_failed': len(runner.failed), 'beds_wall_s': round(bed_wall, 1),
+                      'trials_failed': len(runner.failed),
+                      'invalid_reruns': runner.invalid_reruns, 'beds_wall_s': round(bed_wall, 1),
                       'trials_wall_s': round(trials_wall, 1),
                       'bed_seeds': sorted(set(seeds) | set(walled_seeds))})
     if not (out / BAGS_DIR).is_dir():
