@@ -258,3 +258,39 @@ def test_use_sim_time_logs_messages_at_clock_time(launcher, ros_node, tmp_path):
         # The publish time stays the DDS source timestamp (wall clock).
         assert m.publish_time_ns > 10**18
     assert [m for m in got if m.topic == '/clock']
+
+
+def test_hostile_metadata_is_refused_and_counted_not_fatal(launcher, ros_node, tmp_path):
+    """A trial/metadata nested past the recursion limit raised RecursionError out of the
+    callback and killed the recorder; now it, a 5000-digit integer and a non-object are
+    logged and counted, and the next good record still reaches the bag."""
+    proc = _start_recorder(launcher, tmp_path / 'bags')
+    driver = RecorderDriver(ros_node)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    # The recorder's latched profile, deep enough that no record is replaced before it left.
+    meta_pub = ros_node.node.create_publisher(String, 'trial/metadata', QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    rejected: list[str] = []
+    ros_node.node.create_subscription(DiagnosticArray, '/diagnostics', lambda msg: rejected.extend(
+        kv.value for st in msg.status for kv in st.values if kv.key == 'metadata_rejected'), 10)
+    driver.wait_ready()
+    assert wait_until(lambda: meta_pub.get_subscription_count() >= 1, 30)
+    for text in ('[' * 100_000 + ']' * 100_000, '{"name": "x", "n": ' + '7' * 5000 + '}',
+                 '[1, 2]'):
+        meta_pub.publish(String(data=text))
+    assert wait_until(lambda: '(refused)' in proc.output(), 30), proc.output()[-2000:]
+    assert wait_until(lambda: rejected[-1:] == ['3'], 30), rejected  # logged once, counted
+    meta_pub.publish(String(data=json.dumps({'name': 'trial_condition', 'ballast': '1'})))
+    assert wait_until(lambda: 'trial_condition' in proc.output(), 30)
+    reply = driver.call(driver.start_client)
+    assert reply.success, reply.message
+    assert wait_until(lambda: driver.status and 'trial_condition' in driver.status['metadata'],
+                      10), driver.status
+    assert driver.call(driver.stop_client).success
+    assert proc.popen.poll() is None and 'Traceback' not in proc.output()
+    assert set(mcap_metadata(Path(reply.message))) == {'recording_info', 'trial_condition',
+                                                       'rosbag2'}

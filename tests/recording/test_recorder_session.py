@@ -366,3 +366,22 @@ def test_status_counts_received_and_written_per_bag(session, tmp_path):
     assert wait_until(lambda: session.status()['messages'] == 6, 10)
     assert session.status()['received'] == 6  # per bag, not since the session started
     session.stop()
+
+
+def test_parse_metadata_refuses_hostile_and_malformed_records(log, tmp_path):
+    from sgi_recording.recorder_session import MetadataRecordError, parse_metadata
+
+    assert parse_metadata('{"name": "c", "k": [1, 2]}') == ('c', {'name': 'c', 'k': '[1, 2]'})
+    for text, needle in (('[' * 100_000 + ']' * 100_000, 'nested too deeply'),
+                         ('{"n": ' + '9' * 5000 + '}', 'not JSON'), ('[1]', 'not a JSON object'),
+                         ('{', 'not JSON')):
+        with pytest.raises(MetadataRecordError, match=needle):
+            parse_metadata(text)
+    session = RecorderSession(100, log)
+    try:
+        with pytest.raises(MetadataRecordError):
+            session.add_metadata_text('nope')
+        assert session.add_metadata_text('{"name": "ok"}') == 'ok'
+        assert session.diagnostic_values()['metadata_rejected'] == '1'
+    finally:
+        session.shutdown()

@@ -35,10 +35,10 @@ from .msg_definitions import MessageDefinitionError
 from .recorder_config import PARAMETERS
 from .recorder_session import (
     COMMAND_TIMEOUT_S,
+    MetadataRecordError,
     RecordedTopic,
     RecorderSession,
     RecorderSessionError,
-    metadata_record,
     next_bag_path,
     recording_info,
 )
@@ -187,15 +187,12 @@ class RecorderNode(Node):
 
     def _on_metadata(self, msg: String) -> None:
         try:
-            obj = json.loads(msg.data)
-        except ValueError as err:
-            self.get_logger().error(f'trial/metadata is not JSON ({err}): {msg.data[:200]!r}')
+            name = self._session.add_metadata_text(msg.data)
+        except MetadataRecordError as err:
+            # Counted (metadata_rejected on /diagnostics); a deeply nested or huge record
+            # killed the node here before.
+            self.get_logger().error(f'{err} (refused)', throttle_duration_sec=5.0)
             return
-        if not isinstance(obj, dict):
-            self.get_logger().error(f'trial/metadata is not a JSON object: {msg.data[:200]!r}')
-            return
-        name, data = metadata_record(obj)
-        self._session.add_metadata(name, data)
         self.get_logger().info(f'metadata record {name!r} received')
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response

@@ -80,6 +80,11 @@ class BagOpenError(RecorderSessionError):
         self.reason = reason
 
 
+class MetadataRecordError(RecorderSessionError):
+    """A ``trial/metadata`` message that is no record (not JSON, not an object, nested too
+    deeply, an integer past Python's digit limit); the message says why, with an excerpt."""
+
+
 class BagCloseError(RecorderSessionError):
     """The bag could not be closed (or had been abandoned after a write error)."""
 
@@ -137,6 +142,25 @@ def metadata_record(obj: Mapping[str, Any]) -> tuple[str, dict[str, str]]:
     data = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
             for k, v in obj.items()}
     return name, data
+
+
+def parse_metadata(text: str) -> tuple[str, dict[str, str]]:
+    """A ``trial/metadata`` message's text -> (record name, str->str map), or
+    MetadataRecordError. Hostile input (deep nesting: RecursionError; a 5000-digit integer:
+    ValueError) is refused like any other bad record, never raised out of a callback."""
+    excerpt = ' '.join(str(text)[:120].split())
+    try:
+        obj = json.loads(text)
+    except (ValueError, RecursionError) as err:
+        reason = 'nested too deeply' if isinstance(err, RecursionError) else f'not JSON ({err})'
+        raise MetadataRecordError(f'trial/metadata is {reason}: {excerpt!r}') from None
+    if not isinstance(obj, dict):
+        raise MetadataRecordError(f'trial/metadata is not a JSON object: {excerpt!r}')
+    try:
+        return metadata_record(obj)
+    except (ValueError, RecursionError) as err:
+        raise MetadataRecordError(f'trial/metadata cannot be stored ({type(err).__name__}): '
+                                  f'{excerpt!r}') from None
 
 
 def next_bag_path(output_dir: Path | str, prefix: str, counter: int,
@@ -216,6 +240,7 @@ class RecorderSession:
         self._bytes_total = 0
         self._write_errors = 0
         self._discarded = 0
+        self._metadata_rejected = 0
         self._bag_failed = False  # set by the writer thread when it abandons the open bag
         self._thread_failure = ''  # why the writer thread died ('' while it runs)
         self._metadata_in_bag: list[str] = []
@@ -310,6 +335,7 @@ class RecorderSession:
             'write_errors': str(c.write_errors),
             'messages_discarded_after_error': str(c.discarded),
             'messages_received_in_bag': str(self.received_in_bag),
+            'metadata_rejected': str(self._metadata_rejected),
             'failure': self.failure}
 
     # ------------------------------------------------------------------ producer side
@@ -344,6 +370,18 @@ class RecorderSession:
                     f'(first on {topic}); see /diagnostics for the count')
             return False
         return True
+
+    def add_metadata_text(self, text: str) -> str:
+        """Parse a ``trial/metadata`` message (:func:`parse_metadata`) and add it; returns the
+        record name. A bad one is counted (``metadata_rejected`` on the diagnostics) and
+        raised as MetadataRecordError for the caller to log."""
+        try:
+            name, data = parse_metadata(text)
+        except MetadataRecordError:
+            self._metadata_rejected += 1
+            raise
+        self.add_metadata(name, data)
+        return name
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """A metadata record for the open bag, or for the next one when none is open."""
