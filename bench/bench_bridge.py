@@ -1,8 +1,8 @@
 """bridge_node against the intruder emulator on loopback: throughput, losses, latency, stamps.
 
 Each row is one session of ``sgi_bridge.demo.run_session``: release + intruder emulators
-(scripted rotation, 50 ppm drift, 2 ms jitter, ground-truth file) and the installed
-``bridge_node`` as separate processes, a raw subscriber in this process. Figures:
+(scripted rotation, 50 ppm drift, loop jitter, 2 ms reply jitter, ground-truth file) and
+the installed ``bridge_node`` as separate processes, a raw subscriber in this process. Figures:
 samples published per second, published/expected, missing, duplicates, sample-to-receive
 latency (subscriber receive time minus the emulator's true sample time), stamp error
 (|stamp - truth|), the pump command round trip (``pump/command`` published -> duty visible
@@ -108,7 +108,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='measured time of the 1 kHz session, s (default 60)')
     parser.add_argument('--seconds-500', type=float, default=None,
                         help='measured time of the 500 Hz session, s (default seconds / 3)')
-    parser.add_argument('--pump-commands', type=int, default=40)
+    parser.add_argument('--pump-commands', type=int, default=40,
+                        help='pump/command round trips per session (the bridge forwards '
+                             'them only while a controller holds the pump claim: without '
+                             'one the column reads n=0)')
     parser.add_argument('--phase-s', type=float, default=4.0,
                         help='length of each phase of the fault timeline, s (default 4)')
     parser.add_argument('--no-write', action='store_true', help='print only')
@@ -127,9 +130,11 @@ def main(argv: list[str] | None = None) -> int:
 
     lines = [
         'Emulator: scripted rotation (released at the start of the measured window), '
-        '50 ppm drift, 2 ms uniform jitter per request; bridge_node defaults (poll 10 ms, '
-        'sync 0.1 s). Latency = subscriber receive time minus the true sample time; stamp '
-        'error = |Imu stamp - true sample time| (host clock, `time.time_ns`). Targets of the '
+        '50 ppm drift, samples read on a jittered loop (contract 1.1 timing, '
+        '`--loop-jitter`), 2 ms uniform delay jitter per reply; bridge_node defaults (poll '
+        '10 ms, sync 0.1 s). Latency = subscriber receive time minus the true sample time; '
+        'stamp error = |Imu stamp - true sample time| (the bridge fits on the monotonic '
+        'clock and maps to ROS time once at start; truth on `time.time_ns`). Targets of the '
         'issue: >= 99.9 % published, none twice, stamp error p99 < 1 ms. Published / '
         'expected counts the seqs received in the window against the seq range they span '
         '(a sample missing in between counts against the bridge).',
@@ -188,8 +193,12 @@ def main(argv: list[str] | None = None) -> int:
               f'reboots seen {d.get("reboots seen", "?")}, stamps nudged '
               f'{d.get("stamps nudged", "?")}.']
     print('\n'.join(lines[-len(timeline.phases) - 6:]), flush=True)
-    lines += ['', f'Machine load (1/5/15 min) before: {load_before}; after: '
-              + ' '.join(Path('/proc/loadavg').read_text().split()[:3]) + '.']
+    load_after = ' '.join(Path('/proc/loadavg').read_text().split()[:3])
+    lines += ['', f'Machine load (1/5/15 min) before: {load_before}; after: {load_after}.']
+    if max(float(v) for v in (load_before + ' ' + load_after).split()) > os.cpu_count():
+        lines.append('The load was above the number of cores: the host was shared with other '
+                     'work while measuring, and the figures (latency, CPU, the faster rate '
+                     'most) show a starved host as much as the bridge.')
     markdown = '\n'.join(lines)
     print(markdown)
     if not ns.no_write:

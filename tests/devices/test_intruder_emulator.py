@@ -115,6 +115,33 @@ def test_t_us_wraps_at_2_pow_32(intruder_emulator):
     assert all(0 <= t < U32_MODULUS for t in t_us)
 
 
+def test_loop_jitter_spaces_samples_as_contract_1_1_says(intruder_emulator):
+    # A host clock moved by hand: 20 s of samples at once, the same draws at every run.
+    clock = ManualClock()
+    emulator = intruder_emulator(rate_hz=500, seed=3, loop_jitter=True, drift_ppm=30.0,
+                                 buffer_len=16384, clock_ns=clock)
+    client = IntruderClient(emulator.url, timeout_s=SLOW_OK_S)
+    clock.advance(20.0)
+    newest = emulator.newest_seq
+    rows = []
+    while not rows or rows[-1][0] < newest:
+        rows += client.samples(after=rows[-1][0] if rows else 0, max_samples=1024).rows
+    seqs = [r[0] for r in rows]
+    assert seqs == list(range(1, newest + 1))  # every seq exists
+    spacing = np.diff([r[1] for r in rows])
+    assert spacing.min() > 0
+    assert np.mean(np.abs(spacing - 2000) <= 500) > 0.9  # most within 0.5 ms of 2 ms
+    assert 0.003 < np.mean(spacing > 4000) < 0.03  # about one in a hundred beyond 4 ms
+    assert spacing.max() <= 22_000 and np.mean(spacing < 1000) > 0.005  # late, then quick
+    # The truth is the read time: t_us and the host time of each sample agree.
+    truth = np.array([emulator.true_sample_time_ns(s) for s in seqs])
+    assert np.allclose(np.diff(truth), spacing * 1e3 / (1 + 30e-6), atol=2)
+    assert [emulator.sample_t_us(s) for s in seqs[:50]] == [r[1] for r in rows[:50]]
+    # Seeded: the same seed reads at the same times.
+    again = intruder_emulator(rate_hz=500, seed=3, loop_jitter=True, clock_ns=ManualClock())
+    assert [again.sample_t_us(s) for s in range(1, 500)] == [r[1] for r in rows[:499]]
+
+
 @pytest.mark.parametrize('drift_ppm', [50.0, -50.0])
 def test_drift_makes_the_device_clock_run_fast_or_slow(intruder_emulator, drift_ppm):
     clock = ManualClock()

@@ -1,10 +1,10 @@
 """``bridge_demo``: emulator + bridge as separate processes, a subscriber, figures vs truth.
 
 Starts a release-board emulator and an intruder emulator (scripted rotation, 1 kHz,
-50 ppm drift, 2 ms jitter, ground-truth file), the bridge node, subscribes to
-``imu/data_raw`` + ``imu/time_reference`` for ``--seconds``, opens the magnet so the
-intruder rotates, then prints rate, published/expected, drops, duplicates and the stamp
-error against the emulator's truth; ends every process by pid.
+50 ppm drift, the loop jitter of contract 1.1, 2 ms reply jitter, ground-truth file), the
+bridge node, subscribes to ``imu/data_raw`` + ``imu/time_reference`` for ``--seconds``,
+opens the magnet so the intruder rotates, then prints rate, published/expected, drops,
+duplicates and the stamp error against the emulator's truth; ends every process by pid.
 ``bench/bench_bridge.py`` runs the same session with more measurements, and
 :func:`run_fault_timeline` (a jittered board through a reboot with a ``t_us`` wrap, slow
 replies, bad rows, 5xx, an outage and oversized bodies, healthy stretches between).
@@ -112,8 +112,12 @@ class SessionResult:
 
 def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50.0,
                 jitter_ms: float = 2.0, pump_commands: int = 0, settle_s: float = 1.5,
-                workdir: Path | None = None, log=print) -> SessionResult:
+                workdir: Path | None = None, log=print,
+                loop_jitter: bool = True) -> SessionResult:
     """Run emulators + bridge + subscriber for ``seconds`` and compare with the truth.
+
+    ``loop_jitter``: the board reads its samples on a jittered loop (contract 1.1), as a
+    real ESP32 serving Wi-Fi does; ``jitter_ms`` is the delay added to each HTTP reply.
 
     ``pump_commands``: that many ``pump/command`` round trips (topic -> duty visible in
     ``GET /info``) measured during the run.
@@ -151,7 +155,9 @@ def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50
             [installed_executable('intruder_emulator'), '--rate-hz', str(rate_hz),
              '--drift-ppm', str(drift_ppm), '--jitter-ms', str(jitter_ms),
              '--motion', 'scripted', '--seed', '1', '--truth-file', str(truth_path),
-             '--release-board', release_url], tmp / 'intruder_emulator.log')
+             '--release-board', release_url,
+             '--loop-jitter' if loop_jitter else '--no-loop-jitter'],
+            tmp / 'intruder_emulator.log')
         procs.append(intruder)
         url = intruder.wait_for(_LISTENING, 30).group(1)
         recorder = ImuStreamRecorder(node)
@@ -227,7 +233,8 @@ def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50
 
 
 #: The faults of :func:`run_fault_timeline`, in order: (name, emulator fault knobs). A
-#: reboot is an event at the start of its phase; the other knobs hold for the phase.
+#: reboot is an event at the start of its phase; the other knobs hold for the phase, or for
+#: ``seconds`` of it (the outage: its backlog must fit the ring, 4 s at 500 Hz).
 FAULT_TIMELINE: tuple[tuple[str, dict], ...] = (
     ('reboot with t_us wrap', {}),
     ('slow replies', {'latency_ms': 150.0, 'jitter_ms': 100.0}),
@@ -235,7 +242,7 @@ FAULT_TIMELINE: tuple[tuple[str, dict], ...] = (
                            'out_of_range_probability': 0.01, 'duplicate_probability': 0.01,
                            'out_of_order_probability': 0.01}}),
     ('5xx', {'error_probability': 0.3}),
-    ('outage', {'drop_probability': 1.0}),
+    ('outage', {'drop_probability': 1.0, 'seconds': 2.0}),
     ('oversized body', {'oversized_body_probability': 0.2}),
 )
 
@@ -333,9 +340,16 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
         if not recorder.imu:
             raise RuntimeError(f'no samples from the bridge:\n{bridge.output()[-2000:]}')
 
-        def phase(name: str, healthy: bool) -> None:
+        def phase(name: str, healthy: bool, fault_s: float | None = None) -> None:
             start = time.time_ns()
-            pause.wait(phase_s)  # the phase being measured, not a wait for a condition
+            # The phase being measured, not a wait for a condition.
+            if fault_s is not None and fault_s < phase_s:
+                pause.wait(fault_s)
+                emulator.faults.clear()
+                emulator.faults.update(**base)
+                pause.wait(phase_s - fault_s)
+            else:
+                pause.wait(phase_s)
             windows.append((name, healthy, start, time.time_ns()))
 
         phase('healthy', True)
@@ -347,10 +361,10 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
             rows = knobs.get('rows')
             if rows:
                 emulator.row_faults.update(**rows)
-            transport = {k: v for k, v in knobs.items() if k != 'rows'}
+            transport = {k: v for k, v in knobs.items() if k not in ('rows', 'seconds')}
             if transport:
                 emulator.faults.update(**transport)
-            phase(name, False)
+            phase(name, False, knobs.get('seconds'))
             emulator.faults.clear()
             emulator.faults.update(**base)
             emulator.row_faults.clear()
@@ -432,12 +446,39 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
 
 
 def _pump_round_trips(node, float32, client, count: int, seconds: float) -> list[float]:
-    """Publish pump/command duties and time until GET /info shows each (ms)."""
+    """Publish pump/command duties and time until GET /info shows each (ms).
+
+    The demo's node claims the pump first and sends the claim's heartbeat, as the controller
+    does (decision 008): the bridge switches the pump on only for the claimant.
+    """
+    from sgi_common.control.pump_claim import (
+        CLAIM_SERVICE,
+        HEARTBEAT_PERIOD_S,
+        PumpHeartbeat,
+        session_from_answer,
+    )
+    from std_msgs.msg import String
+    from std_srvs.srv import SetBool
+
     pub = node.create_publisher(float32, 'pump/command', 10)
     pause = threading.Event()
     deadline = time.monotonic() + 20
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         pause.wait(0.02)
+    claim = node.create_client(SetBool, CLAIM_SERVICE)
+    if not claim.wait_for_service(timeout_sec=10.0):
+        raise RuntimeError(f'no {CLAIM_SERVICE} service from the bridge')
+    answer = claim.call_async(SetBool.Request(data=True))
+    while not answer.done() and time.monotonic() < deadline:
+        pause.wait(0.02)
+    session = session_from_answer(answer.result().message) if answer.done() else None
+    if session is None:
+        raise RuntimeError(f'{CLAIM_SERVICE} refused: '
+                           f'{answer.result().message if answer.done() else "no answer"}')
+    beat_pub = node.create_publisher(String, 'controller/heartbeat', 10)
+    beat = String(data=PumpHeartbeat(session, node.get_fully_qualified_name()).to_json())
+    beat_pub.publish(beat)
+    heartbeat = node.create_timer(HEARTBEAT_PERIOD_S, lambda: beat_pub.publish(beat))
     trips: list[float] = []
     spacing = max(seconds / max(count, 1) - 0.05, 0.02) * 0.8
     for k in range(count):
@@ -455,6 +496,8 @@ def _pump_round_trips(node, float32, client, count: int, seconds: float) -> list
                 break
         pause.wait(spacing)
     pub.publish(float32(data=0.0))
+    node.destroy_timer(heartbeat)
+    claim.call_async(SetBool.Request(data=False))
     return trips
 
 
@@ -466,11 +509,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--seconds', type=float, default=5.0, help='measured time, s')
     parser.add_argument('--rate-hz', type=int, default=1000, choices=(100, 200, 250, 500, 1000))
     parser.add_argument('--drift-ppm', type=float, default=50.0)
-    parser.add_argument('--jitter-ms', type=float, default=2.0)
+    parser.add_argument('--jitter-ms', type=float, default=2.0,
+                        help='delay jitter added to each HTTP reply, ms')
+    parser.add_argument('--loop-jitter', action=argparse.BooleanOptionalAction, default=True,
+                        help="samples read on a jittered loop (contract 1.1's timing)")
     ns = parser.parse_args(argv)
     if not (ns.seconds > 0):
         parser.error(f'--seconds must be > 0, got {ns.seconds}')
-    result = run_session(ns.rate_hz, ns.seconds, ns.drift_ppm, ns.jitter_ms)
+    result = run_session(ns.rate_hz, ns.seconds, ns.drift_ppm, ns.jitter_ms,
+                         loop_jitter=ns.loop_jitter)
     s = result.stats
     e = s.stamp_error_ms
     print(f'sample rate      {s.rate_hz:.1f} Hz (device {result.rate_hz} Hz)')
