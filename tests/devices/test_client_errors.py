@@ -382,3 +382,18 @@ def test_parse_json_turns_every_decode_failure_into_one_error():
                         (b'\xff\xfe{', 'UTF-8'), (b'{"a": ', 'not JSON')):
         with pytest.raises(ReplyDecodeError, match=needle):
             parse_json(raw)
+
+
+@pytest.mark.parametrize('body', [b'{"duty": ' + HUGE_INTEGER + b'}',
+                                  b'[' * 20_000 + b']' * 20_000,  # within the 64 KiB limit
+                                  b'\xff{"duty": 1}'])
+def test_the_emulator_answers_hostile_request_json_with_400(intruder_emulator, body):
+    """The emulator read request bodies with json.loads catching only JSONDecodeError: a
+    5000-digit integer or deep nesting killed the request's handler instead of the 400 the
+    firmware answers."""
+    emulator = intruder_emulator()
+    reply = requests.post(f'{emulator.url}/api/v1/pump', data=body, timeout=SLOW_OK_S,
+                          headers={'Content-Type': 'application/json'})
+    assert reply.status_code == 400 and reply.json() == {'ok': False,
+                                                          'error': 'malformed JSON'}
+    assert IntruderClient(emulator.url, timeout_s=SLOW_OK_S).info().pump_duty == 0.0

@@ -57,7 +57,9 @@ def parse_json_object(request: Request) -> dict | Reply:
     """The request body as a JSON object, or the 400 reply to send."""
     try:
         value = json.loads(request.body or b'')
-    except (UnicodeDecodeError, json.JSONDecodeError):
+    except (ValueError, RecursionError):
+        # ValueError covers JSONDecodeError, bad UTF-8 and an integer past Python's digit
+        # limit; RecursionError deep nesting: a 400 as the firmware answers, not a crash.
         return error_reply(400, 'malformed JSON')
     if not isinstance(value, dict):
         return error_reply(400, 'body must be a JSON object')
