@@ -52,6 +52,8 @@ NODES: tuple[NodeDoc, ...] = (
             'rosbag2-compatible MCAP bags of the graph'),
     NodeDoc('sim_node', 'sgi_sim.sim_params', 'PARAMETERS', 'sgi_sim',
             'the simulated intruder and release board'),
+    NodeDoc('live_view_node', 'sgi_bringup.live_view', 'PARAMETERS', 'sgi_bringup',
+            'the optional Foxglove live view'),
 )
 
 

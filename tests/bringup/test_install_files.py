@@ -60,3 +60,11 @@ def test_readme_lab_install_uses_both_files_and_no_user_pip():
     assert 'ros_ws/rosdep.yaml' in lab and 'requirements-lab.txt' in lab
     assert '--system-site-packages' in lab
     assert 'pip install --user' not in readme
+
+
+def test_live_view_yaml_equals_the_declared_defaults():
+    from sgi_bringup.live_view import PARAMETERS
+    from sgi_common.params import defaults
+
+    shipped = yaml.safe_load((SRC / 'sgi_bringup' / 'config' / 'live_view_node.yaml').read_text())
+    assert shipped['/**']['ros__parameters'] == defaults(PARAMETERS)

@@ -13,6 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         # ros2 launch sgi_bringup <file> looks here.
         ('share/' + package_name + '/launch', glob('launch/*.launch.xml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
