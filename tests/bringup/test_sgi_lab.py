@@ -121,3 +121,20 @@ def test_two_rigs_under_two_namespaces_in_one_domain_stay_apart(launcher, ros_no
         rig['proc'].popen.send_signal(signal.SIGINT)
     for rig in rigs.values():
         assert rig['proc'].supervised.wait(60) == 0, rig['proc'].output()
+
+
+def test_a_trial_runs_in_a_namespaced_sim_graph(launcher, tmp_path):
+    # The trial runner sets the controller's parameters and the controller the sim board's
+    # through their parameter services: named relatively, they resolve in the namespace.
+    lab, log_dir = start_lab(launcher, tmp_path, 'sgi_lab', 'sim', 'plant:=scripted',
+                             f'output_dir:={tmp_path / "bags"}', 'namespace:=/sim_b')
+    assert wait_until(lambda: 'sim_node ready' in node_logs(log_dir).get('sim_b_sim_node', ''),
+                      120), node_logs(log_dir)
+    trial = launcher.start([executable('sgi_release', 'trial'), '--ballast', '2', '--mode',
+                            'threshold', '--omega-start-dps', '70', '--placement', 'onboard',
+                            '--output-dir', str(tmp_path / 'trial'), '--ros-args', '-r',
+                            '__ns:=/sim_b', '-p', 'use_sim_time:=true'], name='trial')
+    assert trial.supervised.wait(240) == 0, trial.output()[-3000:]
+    assert list((tmp_path / 'bags').rglob('*.mcap')), node_logs(log_dir)
+    lab.popen.send_signal(signal.SIGINT)
+    assert lab.supervised.wait(60) == 0, lab.output()
