@@ -210,6 +210,8 @@ def test_pump_command_and_409_in_autonomous_mode(bridge_rig: BridgeRig):
     node = rig.spinning.node
     pub = node.create_publisher(Float32, 'pump/command', 10)
     assert wait_until(lambda: pub.get_subscription_count() > 0, 10)
+    # Only the claimant switches the pump on (decision 008): this node plays the controller.
+    claimant = PumpClaimant(node)
     pub.publish(Float32(data=0.5))
     assert wait_until(lambda: rig.emulator.pump_duty == 0.5, 5)
     assert wait_until(lambda: 0.5 in rig.pump_duty, 5)
@@ -223,7 +225,8 @@ def test_pump_command_and_409_in_autonomous_mode(bridge_rig: BridgeRig):
     try:
         for _ in range(3):
             pub.publish(Float32(data=0.7))
-        assert wait_until(lambda: rig.diag_int('pump commands refused (autonomous)') == 3, 10)
+        # The pump thread sends the newest duty: three quick commands may be one request.
+        assert wait_until(lambda: rig.diag_int('pump commands refused (autonomous)') >= 1, 10)
         lines = rig.log_lines(r'refused \(409\)')
         assert len(lines) == 1, lines
         assert rig.emulator.pump_duty == 0.0
@@ -240,7 +243,35 @@ def test_pump_command_and_409_in_autonomous_mode(bridge_rig: BridgeRig):
     finally:
         future = enable.call_async(SetBool.Request(data=False))
         assert wait_until(future.done, 10) and future.result().success
+        claimant.release()
         rig.emulator.rehang()
+
+
+class PumpClaimant:
+    """The test node as the controller of decision 008: claims pump/claim, heartbeats."""
+
+    def __init__(self, node) -> None:
+        from sgi_common.control.pump_claim import PumpHeartbeat, session_from_answer
+        from std_msgs.msg import String
+        from std_srvs.srv import SetBool
+
+        self._node = node
+        self._client = node.create_client(SetBool, 'pump/claim')
+        assert self._client.wait_for_service(timeout_sec=scaled(10))
+        future = self._client.call_async(SetBool.Request(data=True))
+        assert wait_until(future.done, 10) and future.result().success, future.result()
+        session = session_from_answer(future.result().message)
+        beat = String(data=PumpHeartbeat(session, node.get_fully_qualified_name()).to_json())
+        pub = node.create_publisher(String, 'controller/heartbeat', 10)
+        pub.publish(beat)
+        self._timer = node.create_timer(0.1, lambda: pub.publish(beat))
+
+    def release(self) -> None:
+        from std_srvs.srv import SetBool
+
+        self._node.destroy_timer(self._timer)
+        future = self._client.call_async(SetBool.Request(data=False))
+        assert wait_until(future.done, 10) and future.result().success
 
 
 def test_parameters_rejected_at_run_time_with_reasons(bridge_rig: BridgeRig):

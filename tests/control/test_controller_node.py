@@ -18,9 +18,14 @@ CROSSING_INDEX = 35    # omega_dps = 2 k + 1: 69 deg/s at k = 34, 71 deg/s at k 
 
 
 class ControllerHarness:
-    """Topics and services of one controller_node, seen from the test node."""
+    """Topics and services of one controller_node, seen from the test node.
 
-    def __init__(self, spinning) -> None:
+    With ``pump_owner`` the test node also plays the pump's owner the way the bridge does
+    (decision 008): it grants ``pump/claim``, records ``controller/heartbeat``, and reports
+    each commanded duty back on ``pump/duty`` (``board_follows`` False: a board that stays on).
+    """
+
+    def __init__(self, spinning, pump_owner: bool = True) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from rcl_interfaces.srv import SetParameters
         from sensor_msgs.msg import Imu, TimeReference
@@ -50,6 +55,16 @@ class ControllerHarness:
         self.arm_client = node.create_client(Trigger, 'controller/arm')
         self.disarm_client = node.create_client(Trigger, 'controller/disarm')
         self.params_client = node.create_client(SetParameters, '/controller_node/set_parameters')
+        self.claims: list[bool] = []
+        self.heartbeats: list[dict] = []
+        self.board_follows = True
+        if pump_owner:
+            from std_srvs.srv import SetBool
+            self.duty_pub = node.create_publisher(Float32, 'pump/duty', 10)
+            node.create_service(SetBool, 'pump/claim', self._on_claim)
+            node.create_subscription(String, 'controller/heartbeat',
+                                     lambda m: self._append(self.heartbeats, json.loads(m.data)),
+                                     10)
 
     def _append(self, target: list, item) -> None:
         with self.lock:
@@ -57,6 +72,16 @@ class ControllerHarness:
 
     def _on_pump(self, msg) -> None:
         self._append(self.pump, float(msg.data))
+        if hasattr(self, 'duty_pub'):
+            from std_msgs.msg import Float32
+            duty = float(msg.data) if self.board_follows else 1.0
+            self.duty_pub.publish(Float32(data=duty))
+
+    def _on_claim(self, request, response):
+        self._append(self.claims, bool(request.data))
+        response.success = True
+        response.message = 'session 5e55' if request.data else 'released; pump off'
+        return response
 
     def call(self, client, request, timeout: float = 10.0):
         assert client.wait_for_service(timeout_sec=scaled(timeout)), client.srv_name
@@ -239,7 +264,7 @@ def test_onboard_arms_the_real_bridge_and_agrees_with_the_device_trigger(
     launcher.ros_run('sgi_bridge', 'bridge_node', params={'device_url': board.url})
     start_controller(launcher, placement='onboard', omega_start_dps=70.0, duty=0.9,
                      imu_silence_timeout_s=1.0, max_inflation_s=5.0)
-    harness = ControllerHarness(ros_node)
+    harness = ControllerHarness(ros_node, pump_owner=False)  # the bridge owns the pump
     # the bridge is streaming the board's IMU, so the controller's subscription sees samples
     assert wait_until(lambda: harness.node.count_publishers('imu/data_raw') >= 1, 20)
     harness.wait_connected()
@@ -382,3 +407,55 @@ def test_mode_on_max_inflation_counts_on_the_imu_timeline_when_the_clock_lags(
     assert wait_until(lambda: last_ns in list(acks), 20), acks[-3:]
     assert harness.snapshot('pump') == [1.0]
     assert harness.snapshot('states')[-1]['inflation_spent'] is False
+
+
+def test_arm_claims_the_pump_heartbeats_while_armed_and_disarm_releases(launcher, ros_node):
+    start_controller(launcher)
+    harness = ControllerHarness(ros_node)
+    harness.wait_connected()
+    assert harness.arm().success
+    assert harness.snapshot('claims') == [True]
+    assert wait_until(lambda: len(harness.snapshot('heartbeats')) >= 3, 10)
+    beat = harness.snapshot('heartbeats')[-1]
+    assert beat == {'session': '5e55', 'node': '/controller_node', 'armed': True}
+    reply = harness.disarm()
+    assert reply.success, reply.message
+    assert harness.snapshot('claims') == [True, False]
+    assert wait_until(lambda: harness.snapshot('heartbeats')[-1]['armed'] is False, 5)
+    count = len(harness.snapshot('heartbeats'))
+    # disarmed: no more heartbeats (the bridge's claim would expire, the pump go off)
+    assert not wait_until(lambda: len(harness.snapshot('heartbeats')) > count, 0.5)
+
+
+def test_arm_is_refused_without_a_pump_owner(launcher, ros_node):
+    start_controller(launcher, arm_timeout_s=0.5)
+    harness = ControllerHarness(ros_node, pump_owner=False)
+    harness.wait_connected()
+    refused = harness.arm()
+    assert not refused.success and 'pump/claim' in refused.message, refused.message
+    assert not any(s['armed'] for s in harness.snapshot('states'))
+
+
+def test_disarm_fails_with_the_reason_when_the_board_keeps_the_pump_on(launcher, ros_node):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    start_controller(launcher, mode='on', imu_silence_timeout_s=10.0, pump_off_timeout_s=0.5)
+    harness = ControllerHarness(ros_node)
+    harness.wait_connected()
+    harness.board_follows = False  # the board reports duty 1 whatever it is told
+    assert harness.arm().success
+    assert wait_until(lambda: harness.snapshot('pump') == [1.0], 10)
+    reply = harness.disarm()
+    assert not reply.success
+    assert 'not confirmed' in reply.message and '0.5 s' in reply.message, reply.message
+
+    def error_reported() -> bool:
+        return any(status.level == DiagnosticStatus.ERROR and 'not confirmed' in status.message
+                   for msg in harness.snapshot('diagnostics') for status in msg.status
+                   if status.name == 'sgi_control: controller')
+
+    assert wait_until(error_reported, 10)
+    # a board that follows again: the next trial's disarm succeeds
+    harness.board_follows = True
+    assert harness.arm().success
+    reply = harness.disarm()
+    assert reply.success, reply.message

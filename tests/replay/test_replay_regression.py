@@ -115,7 +115,8 @@ def replay_into_controller(launcher, ros_node, bag: Path, tmp_path: Path) -> dic
     controller = launcher.ros_run('sgi_control', 'controller_node', params={
         'use_sim_time': True, 'placement': 'offboard', 'mode': 'threshold',
         'omega_start_dps': float(condition['omega_start_dps']),
-        'imu_silence_timeout_s': 10.0})
+        # No pump owner in a replay (bag_play never publishes actuation topics).
+        'imu_silence_timeout_s': 10.0, 'require_pump_claim': False})
     controller.wait_for_output('controller ready')
     # Its diagnostics at the clock's jump to the held start come once: hear it first.
     assert wait_until(lambda: any(

@@ -10,6 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from urllib.parse import urlsplit
 
+from sgi_common.firmware.wire import (
+    MAX_ON_MAX_MS,
+    MAX_ON_MIN_MS,
+    PUMP_LEASE_MAX_MS,
+    PUMP_LEASE_MIN_MS,
+)
 from sgi_common.params import ParamSpec, ParamValueError, by_name, check
 
 
@@ -35,6 +41,12 @@ def _check_url(url: str) -> str | None:
 
 def _check_frame_id(frame_id: str) -> str | None:
     return None if frame_id.strip() else 'must not be empty'
+
+
+def _check_max_on_ms(max_on_ms: int) -> str | None:
+    if max_on_ms != 0 and max_on_ms < MAX_ON_MIN_MS:
+        return f'must be 0 (no limit) or in [{MAX_ON_MIN_MS}, {MAX_ON_MAX_MS}] ms'
+    return None
 
 
 PARAMETERS: tuple[ParamSpec, ...] = (
@@ -63,6 +75,22 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('autonomous.duty', 1.0, 'Autonomous mode pump PWM duty', '', 0.0, 1.0),
     ParamSpec('autonomous.latch', True,
               'Autonomous mode: keep the pump on once triggered (false: off below threshold)'),
+    ParamSpec('autonomous.max_on_ms', 0,
+              'Autonomous mode: the board turns the pump it started off again after this '
+              'long (contract 1.1 max_on_ms, 10..10000; 0: no limit). The controller sets it '
+              'from its max_inflation_s at arm', 'ms', 0, MAX_ON_MAX_MS,
+              validator=_check_max_on_ms),
+    ParamSpec('pump_lease_ms', 1000,
+              'Lease of every nonzero pump duty (contract 1.1 lease_ms): the board turns the '
+              'pump off itself when the bridge did not renew it for this long (renewed every '
+              'quarter of it while the claiming controller is alive and armed)', 'ms',
+              PUMP_LEASE_MIN_MS, PUMP_LEASE_MAX_MS, read_only=True),
+    ParamSpec('controller_heartbeat_timeout_s', 0.5,
+              'No controller/heartbeat of the pump claim for this long -> the claim ends and '
+              'the pump is switched off at once', 's', 0.15, 5.0),
+    ParamSpec('pump_off_timeout_s', 2.0,
+              'How long the bridge, stopping, keeps retrying pump off until the board reports '
+              'duty 0 (while it runs it retries without end)', 's', 0.1, 30.0),
     ParamSpec('diagnostics_period_s', 1.0, 'Period of /diagnostics', 's', 0.05, 60.0),
     ParamSpec('silence_timeout_s', 0.5,
               'No new sample for this long while the link is up -> diagnostics WARN', 's',
@@ -101,6 +129,10 @@ class BridgeConfig:
     autonomous_omega_start_dps: float = 70.0
     autonomous_duty: float = 1.0
     autonomous_latch: bool = True
+    autonomous_max_on_ms: int = 0
+    pump_lease_ms: int = 1000
+    controller_heartbeat_timeout_s: float = 0.5
+    pump_off_timeout_s: float = 2.0
     diagnostics_period_s: float = 1.0
     silence_timeout_s: float = 0.5
     publish_time_reference: bool = True

@@ -14,6 +14,8 @@ from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeoutError
 import functools
 import math
+import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
@@ -23,6 +25,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from sgi_common import topics
+from sgi_common.control.pump_claim import (
+    CLAIM_SERVICE,
+    HeartbeatError,
+    PumpHeartbeat,
+    claim_answer,
+    fully_qualified,
+)
 from sgi_common.firmware.mpu6050 import imu_noise_variances
 from sgi_common.records import DeviceTrigger, GyroBias
 from sgi_common.ros import diagnostics
@@ -35,6 +44,8 @@ from std_srvs.srv import SetBool, Trigger
 from sgi_bridge import errors
 from sgi_bridge.bridge_config import PARAMETERS, BridgeConfig
 from sgi_bridge.bridge_worker import BridgeWorker
+from sgi_bridge.link_state import ThrottledReporter
+from sgi_bridge.pump_authority import PumpAuthority, SessionEnd, explain
 from sgi_bridge.ros_conv import (
     DIAGNOSTIC_NAME,
     ImuMessageBuilder,
@@ -49,6 +60,8 @@ BURST_CHUNK = 50
 BURST_PAUSE_S = 0.01
 #: Extra time a service waits beyond the HTTP timeout(s) of its request, s.
 SERVICE_MARGIN_S = 1.0
+#: How often the pump claim's heartbeat deadline is checked, s.
+CLAIM_CHECK_PERIOD_S = 0.02
 
 
 def _quiet_at_shutdown(method: Callable) -> Callable:
@@ -68,7 +81,8 @@ def _quiet_at_shutdown(method: Callable) -> Callable:
 
 class BridgeNode(Node):
     """Publishes imu/data_raw, battery, pump/duty, autonomous/triggered, gyro_bias,
-    /diagnostics; forwards pump/command, calibrate_gyro, autonomous/enable."""
+    /diagnostics; forwards pump/command (from the claiming controller only: decision 008),
+    calibrate_gyro, autonomous/enable; serves pump/claim, watches controller/heartbeat."""
 
     def __init__(self) -> None:
         super().__init__('bridge_node')
@@ -91,13 +105,27 @@ class BridgeNode(Node):
         self._time_ref_builder = TimeReferenceBuilder(self.config.frame_id)
 
         self.worker = BridgeWorker(self.config, self)
+        # The pump claim (decision 008): its book, guarded by a lock (three executor threads).
+        self._claim_lock = threading.Lock()
+        self.authority = PumpAuthority(self.config.controller_heartbeat_timeout_s)
+        self._refusals = ThrottledReporter(period_s=10.0)
+        self._refusals_reported = 0
         services = MutuallyExclusiveCallbackGroup()
+        # Heartbeat, pump commands, the claim and its deadline in one exclusive group: a
+        # heartbeat queued before a command is taken before it (creation order).
+        pump_group = MutuallyExclusiveCallbackGroup()
         self.create_service(Trigger, 'calibrate_gyro', self._on_calibrate,
                             callback_group=services)
         self.create_service(SetBool, 'autonomous/enable', self._on_autonomous,
                             callback_group=services)
-        self.create_subscription(Float32, topics.PUMP_COMMAND.name, self._on_pump_command,
-                                 topic_profile(topics.PUMP_COMMAND))
+        self.create_service(SetBool, CLAIM_SERVICE, self._on_claim, callback_group=pump_group)
+        self.create_subscription(String, topics.CONTROLLER_HEARTBEAT.name, self._on_heartbeat,
+                                 topic_profile(topics.CONTROLLER_HEARTBEAT),
+                                 callback_group=pump_group)
+        self._pump_sub = self.create_subscription(
+            Float32, topics.PUMP_COMMAND.name, self._on_pump_command,
+            topic_profile(topics.PUMP_COMMAND), callback_group=pump_group)
+        self.create_timer(CLAIM_CHECK_PERIOD_S, self._check_claim, callback_group=pump_group)
         self._diag_timer = self.create_timer(self.config.diagnostics_period_s,
                                              self._publish_diagnostics)
         self.worker.start()
@@ -110,6 +138,8 @@ class BridgeNode(Node):
         values = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
         self.config = BridgeConfig.from_parameters(values)
         self.worker.config = self.config
+        with self._claim_lock:
+            self.authority.heartbeat_timeout_s = self.config.controller_heartbeat_timeout_s
         if any(p.name == 'diagnostics_period_s' for p in params):
             self._diag_timer.cancel()
             self.destroy_timer(self._diag_timer)
@@ -163,13 +193,95 @@ class BridgeNode(Node):
         else:
             logger.info(text)
 
+    # -- the pump claim (decision 008) -----------------------------------------------------
+    def _pump_publishers(self) -> tuple[set[str], int]:
+        """Fully qualified names of the nodes publishing pump/command, and how many
+        publishers the graph lists."""
+        infos = self.get_publishers_info_by_topic(self._pump_sub.topic_name)
+        return {fully_qualified(i.node_namespace, i.node_name) for i in infos}, len(infos)
+
+    def _on_claim(self, request: SetBool.Request, response: SetBool.Response
+                  ) -> SetBool.Response:
+        if not request.data:
+            with self._claim_lock:
+                end = self.authority.release('released by pump/claim false')
+            self._end_session(end, error=False)
+            response.success = True
+            response.message = 'released; pump off' if end else 'no claim; pump off'
+            if end is None:
+                self.worker.pump_off()
+            return response
+        nodes, _ = self._pump_publishers()
+        with self._claim_lock:
+            session, why = self.authority.claim(time.monotonic(), nodes)
+        if session is None:
+            response.success, response.message = False, why
+            self.get_logger().warning(f'pump claim refused: {why}')
+            return response
+        response.success, response.message = True, claim_answer(session)
+        self.get_logger().info(f'pump claimed: session {session}')
+        return response
+
+    def _on_heartbeat(self, msg: String) -> None:
+        try:
+            beat = PumpHeartbeat.from_json(msg.data)
+        except HeartbeatError as error:
+            with self._claim_lock:
+                self.authority.heartbeats_ignored += 1
+            self.get_logger().warning(f'controller/heartbeat ignored: {error}',
+                                      throttle_duration_sec=10.0)
+            return
+        with self._claim_lock:
+            first = (self.authority.session is not None
+                     and self.authority.session.session_id == beat.session
+                     and self.authority.session.node is None)
+            end = self.authority.heartbeat(beat, time.monotonic())
+        if first and end is None:
+            self.get_logger().info(f'pump claim session {beat.session} held by {beat.node}')
+        self._end_session(end, error=False)
+
+    def _check_claim(self) -> None:
+        with self._claim_lock:
+            end = self.authority.expire(time.monotonic())
+        self._end_session(end, error=True)
+
+    def _end_session(self, end: SessionEnd | None, error: bool) -> None:
+        """A session ended: pump off at once (autonomous mode off first if it runs)."""
+        if end is None:
+            return
+        self.worker.pump_off(disable_autonomous=self.worker.autonomous_enabled)
+        text = (f'pump claim of {end.node or "(no heartbeat yet)"} session {end.session_id} '
+                f'ended: {end.reason}; pump off')
+        if error:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().info(text)
+
     # -- commands --------------------------------------------------------------------------
     def _on_pump_command(self, msg: Float32) -> None:
         duty = float(msg.data)
-        future = self.worker.submit_pump(duty)
-        if future.done() and future.exception() is not None:
-            self.get_logger().warning(
-                f'pump/command ignored: {future.exception()}', throttle_duration_sec=10.0)
+        if not (math.isfinite(duty) and 0.0 <= duty <= 1.0):
+            self.get_logger().warning(f'pump/command {duty!r} ignored: must be in [0, 1]',
+                                      throttle_duration_sec=10.0)
+            return
+        if duty == 0.0:
+            # Off is never refused, whoever asks.
+            with self._claim_lock:
+                self.authority.judge(0.0, time.monotonic(), set(), 0, 0)
+            self.worker.command_pump(0.0)
+            return
+        nodes, graph_writers = self._pump_publishers()
+        matched = self._pump_sub.get_publisher_count()
+        with self._claim_lock:
+            reason = self.authority.judge(duty, time.monotonic(), nodes, graph_writers, matched)
+            claimant = self.authority.session.node if self.authority.session else None
+        if reason is None:
+            self.worker.command_pump(duty)
+            return
+        line = self._refusals.report(reason, explain(reason, duty, nodes, claimant),
+                                     time.monotonic())
+        if line:
+            self.get_logger().warning(line)
 
     def _on_calibrate(self, request: Trigger.Request, response: Trigger.Response
                       ) -> Trigger.Response:
@@ -198,6 +310,18 @@ class BridgeNode(Node):
     def _on_autonomous(self, request: SetBool.Request, response: SetBool.Response
                        ) -> SetBool.Response:
         wait_s = self.config.request_timeout_s + SERVICE_MARGIN_S
+        if request.data:
+            with self._claim_lock:
+                live = self.authority.live
+            if not live:
+                # Arming the board's rule is actuation too: only for the claiming controller.
+                with self._claim_lock:
+                    self.authority.refused['autonomous_not_claimed'] += 1
+                response.success = False
+                response.message = ('refused: no controller holds the pump claim (the '
+                                    'controller claims pump/claim at arm)')
+                self.get_logger().warning(f'autonomous/enable true {response.message}')
+                return response
         future = self.worker.submit_autonomous(request.data)
         try:
             future.result(timeout=wait_s)
@@ -211,20 +335,42 @@ class BridgeNode(Node):
         c = self.config
         response.success = True
         response.message = (f'autonomous armed: omega_start {c.autonomous_omega_start_dps} '
-                            f'deg/s, duty {c.autonomous_duty}, latch {c.autonomous_latch}'
+                            f'deg/s, duty {c.autonomous_duty}, latch {c.autonomous_latch}, '
+                            f'max_on_ms {c.autonomous_max_on_ms or "none"}'
                             if request.data else 'autonomous disarmed')
         self.get_logger().info(response.message)
         return response
 
     def _publish_diagnostics(self) -> None:
         snap = self.worker.snapshot()
+        level, message, values = snap.level, snap.message, dict(snap.values)
+        with self._claim_lock:
+            authority = self.authority
+            values['pump claim'] = authority.describe()
+            values['pump commands accepted'] = str(authority.accepted)
+            for reason in ('not_claimed', 'foreign_publisher', 'graph_unsettled',
+                           'autonomous_not_claimed'):
+                values[f'pump commands refused ({reason})'] = str(authority.refused[reason])
+            values['pump claims refused'] = str(authority.claims_refused)
+            values['pump claims expired (heartbeat)'] = str(authority.sessions_expired)
+            values['controller heartbeats ignored'] = str(authority.heartbeats_ignored)
+            refused = sum(authority.refused.values())
+        if refused > self._refusals_reported:
+            level = 'ERROR' if level == 'ERROR' else 'WARN'
+            problem = (f'{refused - self._refusals_reported} pump command(s) refused since '
+                       'last report (not from the claiming controller)')
+            message = problem if message == 'streaming' else f'{message}; {problem}'
+            self._refusals_reported = refused
         diagnostics.publish_status(
-            self.diag_pub, self.get_clock().now().nanoseconds, DIAGNOSTIC_NAME, snap.level,
-            snap.message, snap.values,
+            self.diag_pub, self.get_clock().now().nanoseconds, DIAGNOSTIC_NAME, level,
+            message, values,
             hardware_id=f'sgi-intruder {snap.values.get("boot_id", "")}')
 
     def before_shutdown(self, _executor: Executor) -> None:
-        """Stop the HTTP worker while the context is up: nothing publishes after this."""
+        """Pump off (confirmed by the board, or its lease as the backstop), autonomous mode
+        off if the bridge enabled it, then stop the HTTP worker while the context is up."""
+        with self._claim_lock:
+            self.authority.release('the bridge is stopping')
         self.worker.stop()
 
     def destroy_node(self) -> None:

@@ -1,10 +1,14 @@
 """The bridge's HTTP side, ROS-free: poll thread, clock sync, validation, device commands.
 
-:class:`BridgeWorker` owns two firmware clients (one keep-alive connection for the
-``/samples`` + ``/info`` polling thread, one for commands, so a 0.3 s calibration never
-stalls telemetry). It hands validated, stamped samples and state changes to a
-:class:`BridgeSink` (the ROS node implements it) and keeps the counters the diagnostics
-report. Nothing here blocks the ROS executor: commands return futures.
+:class:`BridgeWorker` owns three firmware clients, each a keep-alive connection of its own
+thread: the ``/samples`` + ``/info`` polling thread; the command thread (calibration,
+autonomous mode: a 30 s calibration never stalls telemetry); and the pump thread, which alone
+sends ``POST /pump``, so an off command never waits behind a calibration or a poll. The pump
+thread follows :class:`~sgi_bridge.pump_lease.PumpDriver`: nonzero duties leased and
+renewed, off retried until the board reports duty 0. The worker hands validated, stamped
+samples and state changes to a :class:`BridgeSink` (the ROS node implements it) and keeps the
+counters the diagnostics report. Nothing here blocks the ROS executor: commands return
+futures or only set the pump's target.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from sgi_bridge.bridge_config import BridgeConfig
 from sgi_bridge.clock_sync import ClockSync, HostClock
 from sgi_bridge.firmware_client import IntruderClient
 from sgi_bridge.link_state import LinkMonitor, LinkState, ThrottledReporter
+from sgi_bridge.pump_lease import PumpDriver, PumpRequest
 from sgi_bridge.telemetry import ImuSample, ImuScale, TelemetryValidator
 
 #: Battery voltage below which diagnostics warn, V (the firmware cuts the pump at 6.5 V).
@@ -86,10 +91,21 @@ class BridgeWorker:
                                            clock_ns=monotonic_ns)
         self._command_client = IntruderClient(config.device_url, token,
                                               config.request_timeout_s, clock_ns=monotonic_ns)
+        self._pump_client = IntruderClient(config.device_url, token, config.request_timeout_s,
+                                           clock_ns=monotonic_ns)
         self._commands = ThreadPoolExecutor(max_workers=1, thread_name_prefix='sgi-command')
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='sgi-bridge-poll', daemon=True)
         self._lock = threading.Lock()
+        # The pump: its driver (guarded by the condition), its thread, its own connection.
+        self.pump = PumpDriver(config.pump_lease_ms)
+        self._pump_cv = threading.Condition()
+        self._pump_stop = threading.Event()
+        self._pump_thread = threading.Thread(target=self._pump_run, name='sgi-bridge-pump',
+                                             daemon=True)
+        self._stopped = False
+        #: The bridge enabled the board's autonomous mode (and has not disabled it since).
+        self.autonomous_enabled = False
         self.validator = TelemetryValidator()
         # 1 s windows of ~10 sync exchanges (sync_period_s 0.1): on a loaded host the best
         # of ten is usually clean; 30 windows = 30 s of history for the drift.
@@ -115,6 +131,9 @@ class BridgeWorker:
         self.reboots = 0
         self.pump_rejected_autonomous = 0
         self.pump_commands_failed = 0
+        self.pump_leases_expired = 0
+        self.pump_off_unconfirmed_at_stop = False
+        self._last_lease_expiry: int | None = None
         self.round_trips_ms: deque[float] = deque(maxlen=500)
         self._last_new_sample_s: float | None = None
         self._rate_window: deque[tuple[float, int]] = deque(maxlen=64)
@@ -123,15 +142,39 @@ class BridgeWorker:
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
         self._thread.start()
+        self._pump_thread.start()
 
     def stop(self, timeout_s: float = 3.0) -> None:
-        """Stop polling, finish the running command, close the connections."""
+        """Pump off (confirmed, or given up after ``pump_off_timeout_s``), autonomous mode off
+        if the bridge enabled it, then stop polling, finish the running command, close."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.pump_off(disable_autonomous=self.autonomous_enabled)
+        deadline = time.monotonic() + self.config.pump_off_timeout_s
+        with self._pump_cv:
+            confirmed = self._pump_cv.wait_for(
+                lambda: self.pump.off_confirmed and not self.pump.want_autonomous_off,
+                max(0.0, deadline - time.monotonic())) if self._pump_thread.is_alive() \
+                else self.pump.off_confirmed
+        if not confirmed:
+            self.pump_off_unconfirmed_at_stop = True
+            self._sink.log('error', 'stopping: the board did not confirm pump off within '
+                           f'{self.config.pump_off_timeout_s:g} s (its lease, if any, still '
+                           'ends it)')
+        else:
+            self._sink.log('info', 'stopping: pump off confirmed by the board')
+        self._pump_stop.set()
+        with self._pump_cv:
+            self._pump_cv.notify_all()
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout_s)
+        for thread in (self._pump_thread, self._thread):
+            if thread.is_alive():
+                thread.join(timeout_s)
         self._commands.shutdown(wait=True, cancel_futures=True)
         self._poll_client.close()
         self._command_client.close()
+        self._pump_client.close()
 
     def pace(self, seconds: float) -> None:
         """Pause the calling worker thread (pacing a backlog); returns at once on stop."""
@@ -223,6 +266,8 @@ class BridgeWorker:
             self._battery_v = info.battery_v
             self.round_trips_ms.append(exchange.round_trip_ns * 1e-6)
         self._last_pump_duty = info.pump_duty
+        self._observe_board_pump(info.pump_duty, info.autonomous.enabled,
+                                 info.pump_lease_expired_t_us, info)
         self._sink.publish_state(info.battery_v, info.pump_duty)
         self._handle_triggered(info.autonomous.triggered)
 
@@ -277,6 +322,7 @@ class BridgeWorker:
             self.rejected.update(report.rejected)
             self._battery_v = batch.battery_v
             self._rate_window.append((now_s, self.published))
+        self._observe_board_pump(batch.pump_duty, None, batch.pump_lease_expired_t_us)
         if batch.pump_duty != self._last_pump_duty:
             self._last_pump_duty = batch.pump_duty
             self._sink.publish_state(batch.battery_v, batch.pump_duty)
@@ -344,43 +390,128 @@ class BridgeWorker:
         self._sink.publish_triggered({'seq': triggered.seq, 't_us': triggered.t_us,
                                       'stamp_ns': stamp_ns, 'boot_id': self._sync_boot_id})
 
-    # -- commands (run on the command thread; callers get futures) -------------------------
-    def submit_pump(self, duty: float) -> Future:
-        """POST /pump with ``duty`` (0..1); the future holds the PumpReply or the error.
+    # -- the pump (its own thread and connection) ---------------------------------------------
+    def command_pump(self, duty: float) -> None:
+        """Hold ``duty`` (0..1) on the board: leased and renewed if nonzero, off retried
+        until confirmed. Returns at once (the pump thread sends it); a bad duty raises
+        :class:`~sgi_bridge.errors.ConfigValueError`."""
+        if isinstance(duty, bool) or not (isinstance(duty, (int, float))
+                                          and math.isfinite(duty) and 0.0 <= duty <= 1.0):
+            raise errors.ConfigValueError('duty', duty, 'must be in [0, 1]')
+        with self._pump_cv:
+            self.pump.set_target(float(duty), time.monotonic())
+            self._pump_cv.notify_all()
 
-        A 409 (autonomous mode on) or any failure is counted and logged (throttled) here.
-        """
-        if not (isinstance(duty, (int, float)) and math.isfinite(duty) and 0.0 <= duty <= 1.0):
-            future: Future = Future()
-            future.set_exception(errors.ConfigValueError('duty', duty, 'must be in [0, 1]'))
-            return future
-        return self._commands.submit(self._pump, float(duty))
+    def pump_off(self, disable_autonomous: bool = False) -> None:
+        """Pump off now, ahead of anything else (and autonomous mode off first if asked)."""
+        with self._pump_cv:
+            if disable_autonomous:
+                self.pump.disable_autonomous(time.monotonic())
+            else:
+                self.pump.set_target(0.0, time.monotonic())
+            self._pump_cv.notify_all()
 
-    def _pump(self, duty: float):
+    def _observe_board_pump(self, duty: float, autonomous_enabled: bool | None,
+                            lease_expired_t_us: int | None,
+                            info: IntruderInfo | None = None) -> None:
+        """The board's reported pump state (every /info and /samples reply)."""
+        if info is not None and self.pump.lease_supported is None:
+            supported = info.contract_1_1
+            self.pump.set_lease_supported(supported)
+            if not supported:
+                self._sink.log('warn', f'the intruder board speaks contract 1.0 (fw {info.fw}, '
+                               'no pump_lease_ms_left in /info): pump commands are sent '
+                               'without a lease and the autonomous mode without max_on_ms, '
+                               'so nothing on board stops the pump if the bridge dies')
+        if lease_expired_t_us is not None and lease_expired_t_us != self._last_lease_expiry:
+            self._last_lease_expiry = lease_expired_t_us
+            with self._lock:
+                self.pump_leases_expired += 1
+            self._sink.log('warn', f'the board ended a pump lease itself (t_us '
+                           f'{lease_expired_t_us}): no renewal reached it within '
+                           f'{self.pump.lease_ms} ms')
+        if autonomous_enabled is None:
+            autonomous_enabled = bool(self.info and self.info.autonomous.enabled)
+        with self._pump_cv:
+            self.pump.on_board_duty(duty, autonomous_enabled, time.monotonic())
+            self._pump_cv.notify_all()
+
+    def _pump_run(self) -> None:
+        while True:
+            with self._pump_cv:
+                while True:
+                    if self._pump_stop.is_set():
+                        return
+                    now_s = time.monotonic()
+                    request = self.pump.next_request(now_s)
+                    if request is not None:
+                        break
+                    self._pump_cv.wait(self.pump.wait_s(now_s, 0.5))
+            try:
+                self._send_pump(request)
+            except Exception as exc:  # noqa: BLE001 - the pump thread must outlive a bug
+                line = self._command_problems.report(
+                    'pump_internal', f'pump thread error, retrying: {type(exc).__name__}: '
+                    f'{exc}\n{traceback.format_exc()}', time.monotonic())
+                if line:
+                    self._sink.log('error', line)
+                with self._pump_cv:
+                    self.pump.on_failure(request, time.monotonic())
+                self._pump_stop.wait(0.1)
+
+    def _send_pump(self, request: PumpRequest) -> None:
+        what = ('autonomous off' if request.autonomous_off
+                else f'pump {request.duty:g}' + (f' lease {request.lease_ms} ms'
+                                                 if request.lease_ms else ''))
+        reply_duty: float | None = None
         try:
-            reply = self._command_client.set_pump(duty)
+            if request.autonomous_off:
+                self._pump_client.set_autonomous(False)
+            else:
+                reply_duty = self._pump_client.set_pump(request.duty, request.lease_ms).pump_duty
         except errors.ConflictError:
             with self._lock:
                 self.pump_rejected_autonomous += 1
             line = self._command_problems.report(
-                'pump409', f'pump command {duty:g} refused (409): the board is in autonomous '
-                'mode; disable it with autonomous/enable first', time.monotonic())
+                'pump409', f'{what} refused (409): the board is in autonomous mode; disable '
+                'it with autonomous/enable first (retrying)', time.monotonic())
             if line:
                 self._sink.log('warn', line)
-            raise
+            with self._pump_cv:
+                self.pump.on_failure(request, time.monotonic(), conflict=True)
+                self._pump_cv.notify_all()
+            return
+        except errors.BadRequestError as exc:
+            if request.lease_ms is not None and self.pump.lease_supported is None:
+                # A board of unknown version that refuses the lease field: speak 1.0 to it.
+                self.pump.set_lease_supported(False)
+            self._pump_failed(request, what, exc)
+            return
         except errors.DeviceError as exc:
-            with self._lock:
-                self.pump_commands_failed += 1
-            line = self._command_problems.report(
-                'pump', f'pump command {duty:g} failed: {exc}', time.monotonic())
-            if line:
-                self._sink.log('error', line)
-            raise
-        self._last_pump_duty = reply.pump_duty
-        self._sink.publish_state(self._battery_v if self._battery_v is not None else math.nan,
-                                 reply.pump_duty)
-        return reply
+            self._pump_failed(request, what, exc)
+            return
+        with self._pump_cv:
+            if request.autonomous_off:
+                self.autonomous_enabled = False
+            self.pump.on_reply(request, reply_duty, time.monotonic())
+            self._pump_cv.notify_all()
+        if reply_duty is not None:
+            self._last_pump_duty = reply_duty
+            self._sink.publish_state(self._battery_v if self._battery_v is not None
+                                     else math.nan, reply_duty)
 
+    def _pump_failed(self, request: PumpRequest, what: str, exc: errors.DeviceError) -> None:
+        with self._lock:
+            self.pump_commands_failed += 1
+        line = self._command_problems.report(
+            'pump', f'{what} failed: {exc} (retrying)', time.monotonic())
+        if line:
+            self._sink.log('error', line)
+        with self._pump_cv:
+            self.pump.on_failure(request, time.monotonic())
+            self._pump_cv.notify_all()
+
+    # -- commands (run on the command thread; callers get futures) -------------------------
     def submit_calibrate(self) -> Future:
         """POST /calibrate with ``calibration_samples``; future -> bias counts (x, y, z)."""
         return self._commands.submit(self._calibrate, self.config.calibration_samples)
@@ -393,11 +524,23 @@ class BridgeWorker:
         return bias
 
     def submit_autonomous(self, enabled: bool) -> Future:
-        """POST /autonomous with the ``autonomous.*`` parameters (or disarm)."""
+        """POST /autonomous with the ``autonomous.*`` parameters (or disarm); the arm carries
+        ``max_on_ms`` (contract 1.1) unless it is 0 or the board speaks 1.0."""
         c = self.config
-        return self._commands.submit(self._command_client.set_autonomous, bool(enabled),
+        max_on_ms = c.autonomous_max_on_ms or None
+        if self.pump.lease_supported is False:
+            max_on_ms = None
+        return self._commands.submit(self._autonomous, bool(enabled),
                                      c.autonomous_omega_start_dps, c.autonomous_duty,
-                                     c.autonomous_latch)
+                                     c.autonomous_latch, max_on_ms)
+
+    def _autonomous(self, enabled: bool, omega_start_dps: float, duty: float, latch: bool,
+                    max_on_ms: int | None) -> None:
+        if enabled:
+            self.autonomous_enabled = True  # before the request: a lost reply may have armed it
+        self._command_client.set_autonomous(enabled, omega_start_dps, duty, latch, max_on_ms)
+        if not enabled:
+            self.autonomous_enabled = False
 
     # -- diagnostics -----------------------------------------------------------------------
     def snapshot(self) -> DiagnosticsSnapshot:
@@ -424,6 +567,7 @@ class BridgeWorker:
                 'reboots seen': str(self.reboots),
                 'pump commands refused (autonomous)': str(self.pump_rejected_autonomous),
                 'pump commands failed': str(self.pump_commands_failed),
+                'pump leases expired on board': str(self.pump_leases_expired),
                 'battery V': f'{self._battery_v:.2f}' if self._battery_v is not None else 'n/a',
             }
             for reason, count in sorted(self.rejected.items()):
@@ -439,6 +583,22 @@ class BridgeWorker:
         values['firmware version'] = info.fw if info else 'n/a'
         values['boot_id'] = info.boot_id if info else 'n/a'
         values['device'] = self.config.device_url
+        with self._pump_cv:
+            pump = self.pump
+            values['pump target duty'] = f'{pump.target:g}'
+            values['pump off confirmed'] = str(pump.off_confirmed if pump.target == 0.0
+                                               else 'n/a (on)')
+            values['pump off retries'] = str(pump.off_retries)
+            values['pump lease renewals'] = str(pump.renewals)
+            values['pump lease ms'] = (str(pump.lease_ms) if pump.lease_supported is not False
+                                       else 'none (board speaks contract 1.0)')
+            values['pump last off confirmed in ms'] = (
+                f'{pump.last_off_latency_s * 1e3:.1f}' if pump.last_off_latency_s is not None
+                else 'n/a')
+            unconfirmed_s = (now_s - pump.off_requested_s
+                             if pump.target == 0.0 and not pump.off_confirmed
+                             and pump.off_requested_s is not None else None)
+            speaks_1_0 = pump.lease_supported is False
         if self.link.last_error:
             values['last error'] = self.link.last_error
         problems: list[str] = []
@@ -465,6 +625,12 @@ class BridgeWorker:
             problems.append(f'host wall clock stepped {wall_step_s:+.3f} s since the bridge '
                             'started; stamps keep the start offset (restart the bridge '
                             'between trials to take the new one)')
+        if speaks_1_0:
+            level = 'ERROR' if level == 'ERROR' else 'WARN'
+            problems.append('board speaks contract 1.0: no pump lease, no on-board limit')
+        if unconfirmed_s is not None and unconfirmed_s > 1.0:
+            level = 'ERROR'
+            problems.append(f'pump off not confirmed by the board for {unconfirmed_s:.1f} s')
         if self._battery_v is not None and self._battery_v < BATTERY_WARN_V:
             level = 'ERROR' if level == 'ERROR' else 'WARN'
             problems.append(f'battery low {self._battery_v:.2f} V')

@@ -80,6 +80,9 @@ CONTROLLER_STATE = Topic('controller/state', 'std_msgs/msg/String', QosKind.LATC
                          "the controller's state on every change (JSON)")
 CONTROLLER_ACK = Topic('controller/ack', 'std_msgs/msg/Header', QosKind.HANDSHAKE,
                        'stamp of the IMU sample whose decision is complete (lockstep)')
+CONTROLLER_HEARTBEAT = Topic('controller/heartbeat', 'std_msgs/msg/String', QosKind.COMMAND,
+                             'the armed controller is alive: its pump claim session (JSON, '
+                             'every 0.1 s while armed)')
 # ---- the recorder and the trial runner ------------------------------------------------------
 RECORDER_STATUS = Topic('recorder/status', 'std_msgs/msg/String', QosKind.LATCHED,
                         "the recorder's state (JSON)")
@@ -106,6 +109,7 @@ SIM_BLADDER_RADIUS = Topic('sim/bladder_radius', 'std_msgs/msg/Float32', QosKind
 ALL_TOPICS: tuple[Topic, ...] = (
     IMU, IMU_TIME_REFERENCE, BATTERY, PUMP_DUTY, PUMP_COMMAND, AUTONOMOUS_TRIGGERED,
     GYRO_BIAS, RELEASE, CONTROLLER_TRIGGER, CONTROLLER_STATE, CONTROLLER_ACK,
+    CONTROLLER_HEARTBEAT,
     RECORDER_STATUS, TRIAL_METADATA, TRIAL_EVENTS, DIAGNOSTICS, CLOCK, SIM_POSE, SIM_TWIST,
     SIM_TORQUE, SIM_BLADDER_TORQUE, SIM_BLADDER_RADIUS)
 

@@ -16,3 +16,5 @@
                                  # bridge's request_timeout_s + poll_period_s)
     bridge_node: bridge_node     # node whose autonomous.* parameters are set on arm
     arm_timeout_s: 3.0           # s allowed for the bridge's answers
+    pump_off_timeout_s: 1.5      # s for the board to report duty 0 after an off command
+    require_pump_claim: true     # claim the pump at arm, heartbeat while armed

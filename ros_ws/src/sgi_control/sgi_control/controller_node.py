@@ -17,9 +17,18 @@ Placement and mode, as armed:
   sure the autonomous mode is off (onboard) and commands the pump directly at arm.
 - mode ``off``: onboard, the autonomous mode is disabled; the pump is never commanded on.
 
+The pump claim (decision 008): at arm this node claims the pump from its owner (the bridge's
+``pump/claim``, or sim_node's), publishes ``controller/heartbeat`` with the session every
+0.1 s of steady time while armed, and releases the claim at disarm; the bridge forwards
+nonzero ``pump/command`` only from the claimant and switches the pump off when the heartbeat
+stops. Every off command (disarm, IMU-silence fault, max inflation, shutdown) is checked
+against ``pump/duty``, the duty the board reports: without a 0 within ``pump_off_timeout_s``,
+disarm fails with the reason and /diagnostics goes ERROR.
+
 Shutdown (SIGINT/SIGTERM): :func:`sgi_common.ros.node_runner.run_node` ends the spin loop
 with the context still up, and :meth:`ControllerNode.before_shutdown` commands the pump off
-(waiting for the acknowledgement) and, onboard, disables the autonomous mode.
+(waiting for the acknowledgement and the board's duty 0), onboard disables the autonomous
+mode, and releases the claim.
 
 The onboard agreement check (does the firmware's trigger match the rule's?) is
 :class:`sgi_common.control.agreement.OnboardAgreement`; the parameters are
@@ -29,15 +38,18 @@ The onboard agreement check (does the firmware's trigger match the rule's?) is
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from sensor_msgs.msg import Imu, TimeReference
 from sgi_common import topics
 from sgi_common.control.agreement import OnboardAgreement, Verdict
@@ -47,8 +59,15 @@ from sgi_common.control.config import (
     ControllerConfig,
     config_from_values,
     onboard_limitations,
+    onboard_max_on_ms,
 )
 from sgi_common.control.errors import ArmRefused, ConfigError
+from sgi_common.control.pump_claim import (
+    CLAIM_SERVICE,
+    HEARTBEAT_PERIOD_S,
+    PumpHeartbeat,
+    session_from_answer,
+)
 from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
 from sgi_common.records import ControllerState, DeviceTrigger, RecordError
 from sgi_common.ros import diagnostics, parameters, service
@@ -87,7 +106,18 @@ class ControllerNode(Node):
         # runs unchanged under a namespace; a leading '/' names one absolutely.
         self._bridge_node = values['bridge_node'].rstrip('/')
         self._arm_timeout_s = values['arm_timeout_s']
+        self._pump_off_timeout_s = values['pump_off_timeout_s']
+        self._require_claim = values['require_pump_claim']
         parameters.on_set_check(self, PARAMETERS, self._on_parameter_changes)
+        # The pump claim (decision 008) and the board's reported duty (pump/duty).
+        self._session: str | None = None
+        self._node_fqn = self.get_fully_qualified_name()
+        self._board_duty: float | None = None
+        self._board_zero_reports = 0
+        # (steady deadline s, zero reports seen when the off was commanded, what it was for)
+        self._off_watch: tuple[float, int, str] | None = None
+        self._pump_off_failure = ''
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self._rule = ThresholdRule(self._config)
         self._armed_placement = self._placement
@@ -130,6 +160,16 @@ class ControllerNode(Node):
                             callback_group=self._service_group)
         self._enable_client = self.create_client(SetBool, 'autonomous/enable',
                                                  callback_group=self._client_group)
+        self._claim_client = self.create_client(SetBool, CLAIM_SERVICE,
+                                                callback_group=self._client_group)
+        self._heartbeat_pub = self.create_publisher(
+            String, topics.CONTROLLER_HEARTBEAT.name, topic_profile(topics.CONTROLLER_HEARTBEAT))
+        self.create_subscription(Float32, topics.PUMP_DUTY.name, self._on_board_duty,
+                                 topic_profile(topics.PUMP_DUTY), callback_group=self._io_group)
+        # Steady time: on sim time /clock may stall, and the bridge times the heartbeat on
+        # its host's monotonic clock.
+        self.create_timer(HEARTBEAT_PERIOD_S, self._on_heartbeat_timer,
+                          callback_group=self._io_group, clock=self._steady)
         self._bridge_params_client = self.create_client(
             SetParameters, f'{self._bridge_node}/set_parameters',
             callback_group=self._client_group)
@@ -161,6 +201,7 @@ class ControllerNode(Node):
             self._config = config
             self._placement = values['placement']
             self._arm_timeout_s = values['arm_timeout_s']
+            self._pump_off_timeout_s = values['pump_off_timeout_s']
             self._rule.reconfigure(config)
         self._publish_state()
         return None
@@ -255,6 +296,8 @@ class ControllerNode(Node):
             self._call_enable(False, then_pump_off=True)
         elif not onboard_threshold:
             self._publish_pump(decision.pump_duty)
+            if decision.pump_duty == 0.0:
+                self._watch_off(decision.reason or 'pump off')
         self._publish_state()
 
     def _on_rule_trigger(self, event: TriggerEvent) -> None:
@@ -336,16 +379,24 @@ class ControllerNode(Node):
                 limitation = onboard_limitations(config)
                 if limitation is not None:
                     raise ArmRefused(limitation)
-        if placement == 'onboard':
-            if config.mode == 'threshold':
-                await self._set_bridge_autonomous_parameters(config)
-                await self._call(self._enable_client, SetBool.Request(data=True),
-                                 'autonomous/enable true')
-            else:
-                # A pump POST is 409 while the firmware's autonomous mode is on.
-                await self._call(self._enable_client, SetBool.Request(data=False),
-                                 'autonomous/enable false')
+        if self._require_claim:
+            await self._claim_pump()
+        try:
+            if placement == 'onboard':
+                if config.mode == 'threshold':
+                    await self._set_bridge_autonomous_parameters(config)
+                    await self._call(self._enable_client, SetBool.Request(data=True),
+                                     'autonomous/enable true')
+                else:
+                    # A pump POST is 409 while the firmware's autonomous mode is on.
+                    await self._call(self._enable_client, SetBool.Request(data=False),
+                                     'autonomous/enable false')
+        except ArmRefused:
+            await self._release_pump()
+            raise
         with self._lock:
+            self._pump_off_failure = ''
+            self._off_watch = None
             now_s = self._now_s()
             last_imu_stamp_ns = self._onboard.last_stamp_ns
             if last_imu_stamp_ns is not None:
@@ -377,6 +428,9 @@ class ControllerNode(Node):
             Parameter('autonomous.duty', Parameter.Type.DOUBLE,
                       float(config.duty)).to_parameter_msg(),
             Parameter('autonomous.latch', Parameter.Type.BOOL, config.latch).to_parameter_msg(),
+            # The board's own bladder protection (contract 1.1): it holds if this PC dies.
+            Parameter('autonomous.max_on_ms', Parameter.Type.INTEGER,
+                      onboard_max_on_ms(config)).to_parameter_msg(),
         ]
         result = await self._call(self._bridge_params_client, request,
                                   self.resolve_service_name(self._bridge_params_client.srv_name))
@@ -395,6 +449,108 @@ class ControllerNode(Node):
             raise ArmRefused(f'{what} refused: {result.message}')
         return result
 
+    # ---- the pump claim ----------------------------------------------------------------------
+    async def _claim_pump(self) -> None:
+        """Claim the pump from its owner (decision 008), or raise ArmRefused."""
+        result = await self._call(self._claim_client, SetBool.Request(data=True),
+                                  f'{CLAIM_SERVICE} true')
+        session = session_from_answer(result.message)
+        if session is None:
+            raise ArmRefused(f'{CLAIM_SERVICE} answered without a session: {result.message!r}')
+        with self._lock:
+            self._session = session
+        self._publish_heartbeat()
+        self.get_logger().info(f'pump claimed: session {session}')
+
+    async def _release_pump(self) -> str | None:
+        """Release the claim (the owner turns the pump off); the error text, or None."""
+        with self._lock:
+            session, self._session = self._session, None
+        if session is None:
+            return None
+        # A last heartbeat saying disarmed ends the session even if the call fails.
+        self._heartbeat_pub.publish(String(data=PumpHeartbeat(
+            session, self._node_fqn, armed=False).to_json()))
+        try:
+            await self._call(self._claim_client, SetBool.Request(data=False),
+                             f'{CLAIM_SERVICE} false')
+        except ArmRefused as error:
+            return str(error)
+        return None
+
+    def _publish_heartbeat(self) -> None:
+        with self._lock:
+            session = self._session
+        if session is not None:
+            self._heartbeat_pub.publish(String(data=PumpHeartbeat(
+                session, self._node_fqn, armed=True).to_json()))
+
+    def _on_heartbeat_timer(self) -> None:
+        self._publish_heartbeat()
+        self._check_off_watch()
+
+    def _on_board_duty(self, msg: Float32) -> None:
+        with self._lock:
+            self._board_duty = float(msg.data)
+            if self._board_duty == 0.0:
+                self._board_zero_reports += 1
+        self._check_off_watch()
+
+    def _watch_off(self, what: str) -> None:
+        """An off command went out: the board must report duty 0 within the timeout."""
+        if not self._require_claim:
+            return  # no pump owner (a replay): nothing reports the duty
+        with self._lock:
+            self._off_watch = (time.monotonic() + self._pump_off_timeout_s,
+                               self._board_zero_reports, what)
+
+    def _off_confirmed(self) -> bool:
+        with self._lock:
+            watch = self._off_watch
+            return watch is None or self._board_zero_reports > watch[1]
+
+    def _check_off_watch(self) -> None:
+        with self._lock:
+            watch = self._off_watch
+            if watch is None:
+                return
+            if self._board_zero_reports > watch[1]:
+                self._off_watch = None
+                return
+            if time.monotonic() < watch[0]:
+                return
+            self._off_watch = None
+            reported = 'nothing' if self._board_duty is None else f'{self._board_duty:g}'
+            self._pump_off_failure = (
+                f'pump off ({watch[2]}) not confirmed: the board reported no duty 0 on '
+                f'pump/duty within {self._pump_off_timeout_s:g} s (last reported: {reported})')
+            message = self._pump_off_failure
+        self.get_logger().error(message)
+        self._publish_diagnostics()
+
+    async def _await_off_confirmed(self) -> bool:
+        """Wait (steady time) until the watch is confirmed or has failed."""
+        while True:
+            self._check_off_watch()
+            with self._lock:
+                if self._off_watch is None:
+                    return not self._pump_off_failure
+            await self._sleep_steady(0.02)
+
+    async def _sleep_steady(self, seconds: float) -> None:
+        future: Future = Future()
+
+        def expire() -> None:
+            if not future.done():
+                future.set_result(True)
+
+        timer = self.create_timer(seconds, expire, callback_group=self._client_group,
+                                  clock=self._steady)
+        try:
+            await future
+        finally:
+            self.destroy_timer(timer)
+
     async def _on_disarm(self, request: Trigger.Request,
                          response: Trigger.Response) -> Trigger.Response:
         with self._lock:
@@ -412,7 +568,18 @@ class ControllerNode(Node):
             except ArmRefused as error:
                 ok, message = False, f'{message}; {error}'
                 self.get_logger().error(f'disarm: {error}')
+        with self._lock:
+            self._pump_off_failure = ''
         self._publish_pump(0.0)
+        self._watch_off('disarm')
+        released = await self._release_pump()
+        if released is not None:
+            ok, message = False, f'{message}; releasing the pump claim: {released}'
+            self.get_logger().error(f'disarm: {released}')
+        if not await self._await_off_confirmed():
+            ok = False
+            with self._lock:
+                message = f'{message}; {self._pump_off_failure}'
         if decision.changed or was_armed:
             self._publish_state()
         response.success, response.message = ok, message
@@ -432,6 +599,7 @@ class ControllerNode(Node):
         def done(_future: Any) -> None:
             if then_pump_off:
                 self._publish_pump(0.0)
+                self._watch_off('fault: autonomous mode off, pump off')
 
         future.add_done_callback(done)
 
@@ -469,7 +637,14 @@ class ControllerNode(Node):
                 'rejected_non_finite': rule.rejected_non_finite,
                 'rejected_non_increasing_stamp': rule.rejected_non_increasing,
                 'device_agrees': self._onboard.agreement,
+                'pump_claim_session': self._session,
+                'board_pump_duty': self._board_duty,
+                'pump_off_pending': self._off_watch[2] if self._off_watch else None,
+                'pump_off_failure': self._pump_off_failure or None,
             }
+            if self._pump_off_failure:
+                parts = [message] if level != diagnostics.OK and message else []
+                level, message = diagnostics.ERROR, '; '.join([*parts, self._pump_off_failure])
         diagnostics.publish_status(self._diag_pub, self.get_clock().now().to_msg(),
                                    DIAGNOSTIC_NAME, level, message, values,
                                    hardware_id='controller_node')
@@ -490,14 +665,32 @@ class ControllerNode(Node):
             self._rule.disarm()
             self._flush_trigger_record()
         self._publish_pump(0.0)
+        self._watch_off('shutdown')
         if onboard_armed and self._enable_client.service_is_ready():
             future = self._enable_client.call_async(SetBool.Request(data=False))
             executor.spin_until_future_complete(future, timeout_sec=1.0)
             if not future.done():
                 self.get_logger().error('autonomous/enable false got no answer on shutdown')
+        self._publish_pump(0.0)  # after the autonomous mode is off, a pump POST is accepted
         self._publish_state()
         self._pump_pub.wait_for_all_acked(Duration(seconds=1.0))
-        self.get_logger().info('controller stopped: pump off')
+        with self._lock:
+            session, self._session = self._session, None
+        if session is not None:
+            self._heartbeat_pub.publish(String(data=PumpHeartbeat(
+                session, self._node_fqn, armed=False).to_json()))
+            if self._claim_client.service_is_ready():
+                future = self._claim_client.call_async(SetBool.Request(data=False))
+                executor.spin_until_future_complete(future, timeout_sec=1.0)
+        deadline = time.monotonic() + self._pump_off_timeout_s
+        while not self._off_confirmed() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        self._check_off_watch()
+        if self._off_confirmed() and not self._pump_off_failure:
+            self.get_logger().info('controller stopped: pump off')
+        else:
+            self.get_logger().error('controller stopped: pump off NOT confirmed by the board '
+                                    f'within {self._pump_off_timeout_s:g} s')
 
 
 def main(args: list[str] | None = None) -> int:

@@ -32,6 +32,7 @@
     autonomous.omega_start_dps: 70.0
     autonomous.duty: 1.0
     autonomous.latch: true
+    autonomous.max_on_ms: 0
     require_magnet_holding: true
     require_imu: true
     require_gyro_calibration: true

@@ -126,6 +126,7 @@ class _Autonomous:
     omega_start_dps: float
     duty: float
     latch: bool
+    max_on_ms: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,6 +212,7 @@ class SimRunner:
         self._calibration_result: tuple[CalibrationResult | None, str | None] | None = None
         self.counts = {'samples': 0, 'pump_commands': 0, 'pump_refused': 0, 'releases': 0,
                        'late_samples': 0}
+        self._pump_claims = 0
         self._warned: set[str] = set()
         self._last_status_ns = -STATUS_PERIOD_NS
         self.released_at_ns: int | None = None
@@ -256,9 +258,22 @@ class SimRunner:
         self._post(_Pump(float(duty)))
 
     def autonomous(self, enabled: bool, omega_start_dps: float, duty: float,
-                   latch: bool) -> None:
-        """Arm or disarm the board's autonomous mode (before the next sample)."""
-        self._post(_Autonomous(bool(enabled), omega_start_dps, duty, latch))
+                   latch: bool, max_on_ms: int | None = None) -> None:
+        """Arm or disarm the board's autonomous mode (before the next sample); ``max_on_ms``:
+        the board's own inflation limit (contract 1.1), None for none."""
+        self._post(_Autonomous(bool(enabled), omega_start_dps, duty, latch, max_on_ms))
+
+    def claim_pump(self) -> str:
+        """``pump/claim`` true: a new session id (the bridge's contract, decision 008)."""
+        with self._cv:
+            self._pump_claims += 1
+            return f'sim{self._pump_claims:06d}'
+
+    def release_pump(self) -> None:
+        """``pump/claim`` false: the pump off before the next sample, as the bridge does
+        (nothing is posted when it is off already: the controller's own 0 came first)."""
+        if self.board.pump_duty != 0.0:
+            self.pump(0.0)
 
     def recorder_status(self, recording: bool | None) -> None:
         """The recorder's state (``recorder/status``) for the release interlock."""
@@ -408,7 +423,7 @@ class SimRunner:
                     self._calibration_done.set()
             elif isinstance(command, _Autonomous):
                 self.board.set_autonomous(command.enabled, command.omega_start_dps,
-                                          command.duty, command.latch)
+                                          command.duty, command.latch, command.max_on_ms)
                 if not command.enabled:
                     self.outputs.triggered(None)
 

@@ -24,6 +24,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from sgi_common import topics
+from sgi_common.control.pump_claim import CLAIM_SERVICE, claim_answer
 from sgi_common.records import DeviceTrigger, GyroBias
 from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.node_runner import run_node
@@ -192,6 +193,9 @@ class SimNode(Node):
                                 callback_group=services)
             self.create_service(SetBool, 'autonomous/enable', self._on_autonomous,
                                 callback_group=reentrant)
+            # The bridge's pump claim (decision 008), so the same controller arms here.
+            self.create_service(SetBool, CLAIM_SERVICE, self._on_claim,
+                                callback_group=reentrant)
             self.create_service(Trigger, 'magnet/hold', self._on_hold, callback_group=reentrant)
             self.create_service(Trigger, 'magnet/release', self._on_release,
                                 callback_group=reentrant)
@@ -295,9 +299,22 @@ class SimNode(Node):
     def _on_autonomous(self, request, response):
         p = self._params
         self.runner.autonomous(bool(request.data), p['autonomous.omega_start_dps'],
-                               p['autonomous.duty'], p['autonomous.latch'])
+                               p['autonomous.duty'], p['autonomous.latch'],
+                               p['autonomous.max_on_ms'] or None)
         response.success = True
         response.message = 'enabled' if request.data else 'disabled'
+        return response
+
+    def _on_claim(self, request, response):
+        """``pump/claim``: granted at once (a simulation has one controller); the release
+        commands the pump off like the bridge's. Heartbeats are not watched: the lockstep
+        already stops the plant when the controller stops acknowledging."""
+        response.success = True
+        if request.data:
+            response.message = claim_answer(self.runner.claim_pump())
+        else:
+            self.runner.release_pump()
+            response.message = 'released; pump off'
         return response
 
     def _on_hold(self, request, response):

@@ -90,6 +90,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('autonomous.duty', 1.0, 'pump duty the on-board mode switches on, 0..1', '',
               0.0, 1.0),
     ParamSpec('autonomous.latch', True, 'on-board mode keeps the pump on once triggered'),
+    ParamSpec('autonomous.max_on_ms', 0, 'on-board mode turns the pump it started off after '
+              'this long (contract 1.1 max_on_ms, 10..10000; 0: no limit); the controller sets '
+              'it at arm', 'ms', 0, 10_000,
+              validator=lambda v: None if v == 0 or v >= 10 else 'must be 0 or in 10..10000'),
     ParamSpec('require_magnet_holding', True, 'release interlock: magnet/hold first'),
     ParamSpec('require_imu', True, 'release interlock: IMU samples flowing'),
     ParamSpec('require_gyro_calibration', True, 'release interlock: calibrate_gyro after the '

@@ -133,13 +133,17 @@ class VirtualIntruderBoard:
         return self._known_duty
 
     def set_autonomous(self, enabled: bool, omega_start_dps: float = 70.0,
-                       duty: float = 1.0, latch: bool = True) -> None:
+                       duty: float = 1.0, latch: bool = True,
+                       max_on_ms: int | None = None) -> None:
         """``POST /autonomous``; disarming clears ``triggered`` and turns off a pump the mode
-        turned on (reported as the next sample's ``pump_change``)."""
-        body = {'enabled': bool(enabled)}
+        turned on (reported as the next sample's ``pump_change``). ``max_on_ms``: the board's
+        own inflation limit (contract 1.1), None for none."""
+        body: dict = {'enabled': bool(enabled)}
         if enabled:
             body.update(omega_start_dps=float(omega_start_dps), duty=float(duty),
                         latch=bool(latch))
+            if max_on_ms is not None:
+                body['max_on_ms'] = int(max_on_ms)
         status, reply = self.firmware.autonomous(self._now_us, body)
         if status == 400:
             raise SimConfigError('autonomous', body, reply['error'])

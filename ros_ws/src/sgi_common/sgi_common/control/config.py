@@ -15,6 +15,7 @@ from typing import Any
 
 from sgi_common.condition import OMEGA_START_MAX_DPS, Mode, Placement
 from sgi_common.control.errors import ConfigError
+from sgi_common.firmware.wire import MAX_ON_MAX_MS, MAX_ON_MIN_MS
 from sgi_common.params import ParamSpec, by_name
 
 # The trial condition's (sgi_common.condition) names, as the node's string parameters take them.
@@ -142,7 +143,17 @@ def onboard_limitations(config: ControllerConfig) -> str | None:
     if not config.latch and config.hysteresis_dps != 0.0:
         return (f'hysteresis_dps={config.hysteresis_dps!r}: the firmware has no hysteresis; '
                 'use placement offboard')
+    if config.max_inflation_s * 1000.0 > MAX_ON_MAX_MS:
+        return (f"max_inflation_s={config.max_inflation_s!r}: the firmware's own limit "
+                f'(max_on_ms) is at most {MAX_ON_MAX_MS / 1000:g} s; use placement offboard '
+                'or a shorter max_inflation_s')
     return None
+
+
+def onboard_max_on_ms(config: ControllerConfig) -> int:
+    """The firmware's ``max_on_ms`` (contract 1.1) for ``config``'s ``max_inflation_s``: the
+    board stops the pump it started after that long even if the PC is gone."""
+    return min(max(round(config.max_inflation_s * 1000.0), MAX_ON_MIN_MS), MAX_ON_MAX_MS)
 
 
 # controller_node's parameters: one table (declarations, descriptors, checks, the shipped
@@ -152,6 +163,7 @@ CONDITION_PARAMETERS = ('mode', 'omega_start_dps', 'duty', 'latch', 'hysteresis_
                         'debounce_samples', 'max_inflation_s', 'imu_silence_timeout_s',
                         'placement')
 ARM_TIMEOUT_RANGE_S = (0.1, 30.0)
+PUMP_OFF_TIMEOUT_RANGE_S = (0.1, 30.0)
 
 
 def _ros_node_name(name: str) -> str | None:
@@ -198,6 +210,14 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               validator=_ros_node_name),
     ParamSpec('arm_timeout_s', 3.0, 'time allowed for each bridge call during arm/disarm',
               's', *ARM_TIMEOUT_RANGE_S),
+    ParamSpec('pump_off_timeout_s', 1.5, 'after an off command (disarm, IMU-silence fault, '
+              'max inflation, shutdown) the board must report duty 0 on pump/duty within this '
+              'long (steady time), else disarm fails and /diagnostics shows ERROR with the '
+              'reason', 's', *PUMP_OFF_TIMEOUT_RANGE_S),
+    ParamSpec('require_pump_claim', True, 'claim the pump (pump/claim of the bridge or '
+              'sim_node) at arm and send its heartbeat while armed; false only for replays and '
+              'checks with no pump owner: the bridge refuses a pump command without the claim',
+              read_only=True),
 )
 PARAMETERS_BY_NAME = by_name(PARAMETERS)
 
