@@ -39,8 +39,9 @@ def alive(pid: int) -> bool:
 
 def start_lab(launcher, tmp_path: Path, name: str, *args: str):
     log_dir = tmp_path / name
+    # The default grace (8 s) between SIGINT and SIGTERM, as in the lab.
     proc = launcher.start([executable('sgi_bringup', 'sgi_lab'), *args, '--log-dir',
-                           str(log_dir), '--grace-s', '5'], name=name)
+                           str(log_dir)], name=name)
     return proc, log_dir
 
 
