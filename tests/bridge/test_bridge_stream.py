@@ -133,8 +133,13 @@ def test_fault_timeline_healthy_stretches_complete_and_close_to_truth(tmp_path):
 
     result = run_fault_timeline(rate_hz=500, phase_s=1.0, seed=2, workdir=tmp_path,
                                 log=lambda line: None)
+    d = result.bridge_diagnostics
+    # Where samples went when one is missing: the bridge's own counts (a subscriber starved
+    # for seconds loses what the publisher's history no longer holds; the bridge says 0).
     table = '; '.join(f'{p.name} {p.published}/{p.valid} p99 {p.stamp_error_ms[1]:.2f} ms'
-                      for p in result.phases)
+                      for p in result.phases) + (
+        f'; bridge: dropped by ring {d.get("dropped by ring")}, lost on link '
+        f'{d.get("lost on link")}, rejected {d.get("rejected total")}')
     assert result.duplicates == 0 and result.stamps_not_increasing == 0, table
     healthy = result.healthy
     assert healthy.valid > 3000 and healthy.published_fraction >= 0.999, table
