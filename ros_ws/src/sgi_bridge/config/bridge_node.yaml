@@ -6,7 +6,7 @@
 /**:
   ros__parameters:
     device_url: http://127.0.0.1:8080
-    token: ''
+    token_file: ''
     poll_period_s: 0.01
     request_timeout_s: 0.3
     max_samples_per_request: 1024

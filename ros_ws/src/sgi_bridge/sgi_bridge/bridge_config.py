@@ -8,35 +8,15 @@ clamped). ``config/bridge_node.yaml`` must hold exactly the defaults (a test com
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from urllib.parse import urlsplit
 
 from sgi_common.firmware.wire import (
     MAX_ON_MAX_MS,
     MAX_ON_MIN_MS,
     PUMP_LEASE_MAX_MS,
     PUMP_LEASE_MIN_MS,
+    board_url_problem,
 )
 from sgi_common.params import ParamSpec, ParamValueError, by_name, check
-
-
-def _check_url(url: str) -> str | None:
-    """Why ``url`` is not a board base URL ``http(s)://host[:port]``, or None."""
-    try:
-        parts = urlsplit(url)
-        port = parts.port
-    except ValueError as exc:
-        return f'is not a valid URL ({exc})'
-    if parts.scheme not in ('http', 'https'):
-        return f'scheme must be http or https, not {parts.scheme!r}'
-    if not parts.hostname:
-        return 'has no host'
-    if parts.username is not None or parts.password is not None:
-        return 'must not carry user info (use the token parameter)'
-    if parts.path not in ('', '/') or parts.query or parts.fragment:
-        return 'must have no path, query or fragment'
-    if port == 0:
-        return 'port 0 is not a port'
-    return None
 
 
 def _check_frame_id(frame_id: str) -> str | None:
@@ -52,9 +32,11 @@ def _check_max_on_ms(max_on_ms: int) -> str | None:
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('device_url', 'http://127.0.0.1:8080',
               'Base URL of the intruder board, http://host[:port] (no path, no user info)',
-              read_only=True, validator=_check_url),
-    ParamSpec('token', '',
-              'Bearer token of the board (empty: none). Never logged or published',
+              read_only=True, validator=board_url_problem),
+    ParamSpec('token_file', '',
+              'Path of a file holding the bearer token of the board, readable only by its '
+              'owner (chmod 600); empty: the environment variable SGI_INTRUDER_TOKEN, if set, '
+              'else no token. The token is never a parameter, logged or published',
               read_only=True),
     ParamSpec('poll_period_s', 0.01,
               'Pause between /samples polls when the last reply was not full (0: back to back)',
@@ -119,6 +101,9 @@ class BridgeConfig:
     """The parameter values the worker uses (attribute = parameter name, dots -> _)."""
 
     device_url: str = 'http://127.0.0.1:8080'
+    token_file: str = ''
+    #: Not a parameter: read from ``token_file`` or $SGI_INTRUDER_TOKEN by the node
+    #: (sgi_common.secrets); '' for none.
     token: str = ''
     poll_period_s: float = 0.01
     request_timeout_s: float = 0.3
@@ -144,9 +129,10 @@ class BridgeConfig:
         return f'BridgeConfig({shown}, token={"set" if self.token else "none"})'
 
     @classmethod
-    def from_parameters(cls, values: dict[str, object]) -> BridgeConfig:
-        """Build from ``{parameter name: value}`` (other names ignored); a bad value raises
+    def from_parameters(cls, values: dict[str, object], token: str = '') -> BridgeConfig:
+        """Build from ``{parameter name: value}`` (other names ignored) and the token read
+        from the token file or environment; a bad value raises
         :class:`~sgi_common.params.ParamValueError` (a ValueError) naming it."""
         kwargs = {name.replace('.', '_'): check(PARAMETERS_BY_NAME[name], value)
                   for name, value in values.items() if name in PARAMETERS_BY_NAME}
-        return cls(**kwargs)
+        return cls(**kwargs, token=token)

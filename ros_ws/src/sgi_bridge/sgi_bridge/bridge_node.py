@@ -24,7 +24,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
-from sgi_common import topics
+from sgi_common import secrets, topics
 from sgi_common.control.pump_claim import (
     CLAIM_SERVICE,
     HeartbeatError,
@@ -36,7 +36,7 @@ from sgi_common.firmware.mpu6050 import imu_noise_variances
 from sgi_common.records import DeviceTrigger, GyroBias
 from sgi_common.ros import diagnostics
 from sgi_common.ros.node_runner import run_node
-from sgi_common.ros.parameters import declare
+from sgi_common.ros.parameters import declare, start_overrides
 from sgi_common.ros.qos import topic_profile
 from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
@@ -86,8 +86,13 @@ class BridgeNode(Node):
 
     def __init__(self) -> None:
         super().__init__('bridge_node')
+        # A token never is a parameter (readable on the domain, on the command line).
+        secrets.refuse_token_parameters(start_overrides(self), secrets.INTRUDER_TOKEN_ENV)
         # Checked at declaration like every later change: a bad start-up value stops the node.
-        self.config = BridgeConfig.from_parameters(declare(self, PARAMETERS))
+        values = declare(self, PARAMETERS)
+        token, token_source = secrets.load_token(values['token_file'],
+                                                 secrets.INTRUDER_TOKEN_ENV)
+        self.config = BridgeConfig.from_parameters(values, token or '')
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         def publisher(msg_type: type, topic: topics.Topic):
@@ -130,13 +135,13 @@ class BridgeNode(Node):
                                              self._publish_diagnostics)
         self.worker.start()
         self.get_logger().info(
-            f'bridging {self.config.device_url} (token {"set" if self.config.token else "none"})'
+            f'bridging {self.config.device_url} (token: {token_source})'
             f' -> imu/data_raw, frame {self.config.frame_id}')
 
     # -- parameters ------------------------------------------------------------------------
     def _apply_parameters(self, params: list[Parameter]) -> None:
         values = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
-        self.config = BridgeConfig.from_parameters(values)
+        self.config = BridgeConfig.from_parameters(values, self.config.token)
         self.worker.config = self.config
         with self._claim_lock:
             self.authority.heartbeat_timeout_s = self.config.controller_heartbeat_timeout_s

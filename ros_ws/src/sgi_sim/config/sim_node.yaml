@@ -44,5 +44,5 @@
     dem.scene_file: ''
     dem.side_wall: none
     dem.side_wall_gap_m: 0.01
-    http.token: ''
+    http.token_file: ''
     diagnostics_period_s: 1.0

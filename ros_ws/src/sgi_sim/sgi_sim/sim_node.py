@@ -23,7 +23,7 @@ import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
-from sgi_common import topics
+from sgi_common import secrets, topics
 from sgi_common.control.pump_claim import CLAIM_SERVICE, claim_answer
 from sgi_common.records import DeviceTrigger, GyroBias
 from sgi_common.ros import diagnostics, parameters
@@ -131,6 +131,9 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__('sim_node')
+        # A token never is a parameter (readable on the domain, on the command line).
+        secrets.refuse_token_parameters(parameters.start_overrides(self), secrets.SIM_TOKEN_ENV,
+                                        names=('http.token',), file_parameter='http.token_file')
         # Declared without ROS's read-only flag: rclpy would refuse a change of a start-only
         # parameter before looking at its value; the node checks the value first, then says
         # the parameter is read at start only (_on_parameter_changes).
@@ -247,11 +250,12 @@ class SimNode(Node):
         from sgi_sim.sim_http import BufferedSimMotion, start_boards
 
         p = self._params
+        token, _source = secrets.load_token(p['http.token_file'], secrets.SIM_TOKEN_ENV)
         self._motion = BufferedSimMotion(self._stepper, self.runner.imu, p['actuation_delay_s'])
         boards = start_boards(
             self._motion, p['imu.rate_hz'], p['imu.gyro_fs_dps'], p['imu.accel_fs_g'],
             p['imu.gyro_bias_dps'], p['imu.accel_bias_g'], p['imu.noise'], p['seed'],
-            p['http.token'], p['battery_start_v'])
+            token, p['battery_start_v'])
         # Host time is the time base here (the emulators run on it): /clock carries it too.
         self.create_timer(0.01, self._outputs.wall_clock)
         print(f'INTRUDER_URL {boards[0].url}', flush=True)

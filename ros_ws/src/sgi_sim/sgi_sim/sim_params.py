@@ -115,8 +115,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('dem.side_wall_gap_m', 0.01, 'rim-to-wall gap at the release, m (with '
               'dem.side_wall left/right)', 'm', 0.0, GAP_MAX_M, max_exclusive=True,
               read_only=True),
-    ParamSpec('http.token', '', 'bearer token of the emulated boards (http mode; never '
-              'logged)', read_only=True),
+    ParamSpec('http.token_file', '', 'path of a file (chmod 600) holding the bearer token '
+              'both emulated boards require (http mode); empty: the environment variable '
+              'SGI_SIM_TOKEN, if set, else none. Never a parameter value, never logged',
+              read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'wall seconds between /diagnostics', 's', 0.05,
               60.0, read_only=True),
 )
