@@ -65,6 +65,9 @@ def test_json_round_trip_and_earlier_forms():
         TrialCondition.from_dict({'colour': 'red'})
     with pytest.raises(ConditionError, match='not JSON'):
         TrialCondition.from_json('{')
+    for hostile in ('[' * 100_000 + ']' * 100_000, '{"ballast_units": ' + '1' * 5000 + '}'):
+        with pytest.raises(ConditionError, match='not JSON'):  # not RecursionError/ValueError
+            TrialCondition.from_json(hostile)
 
 
 def test_with_changes_validates():

@@ -180,8 +180,9 @@ class TrialCondition:
     def from_json(cls, text: str) -> TrialCondition:
         try:
             data = json.loads(text)
-        except (TypeError, ValueError) as exc:
-            raise ConditionError('condition', text, f'is not JSON: {exc}') from exc
+        except (TypeError, ValueError, RecursionError) as exc:
+            # RecursionError: nesting deeper than the parser's stack (a hostile sender).
+            raise ConditionError('condition', str(text)[:80], f'is not JSON: {exc}') from None
         return cls.from_dict(data)
 
     # Names ---------------------------------------------------------------------------------
