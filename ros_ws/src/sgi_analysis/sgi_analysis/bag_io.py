@@ -131,7 +131,7 @@ def _check_framing(bag: Path, path: Path) -> None:
 def _decode_metadata_value(text: str) -> Any:
     try:
         return json.loads(text)
-    except ValueError:
+    except (ValueError, RecursionError):  # RecursionError: nesting past the parser's stack
         return text
 
 
@@ -142,7 +142,8 @@ def _stamp_ns(msg: Any) -> int:
 def _json_record(msg: Any, log_time_ns: int) -> dict | None:
     try:
         record = json.loads(msg.data)
-    except (ValueError, AttributeError):
+    except (ValueError, AttributeError, RecursionError):
+        # A record nested past the parser's stack is as unreadable as one that is not JSON.
         return None
     if not isinstance(record, dict):
         return None
