@@ -23,17 +23,46 @@ def trial(graph, tmp_path: Path, trial_id: str, *args: str):
     return code, read_summary_json(out / f'{trial_id}.json'), proc
 
 
-def test_an_imu_silence_fault_while_armed_makes_the_trial_invalid(lab_graph, tmp_path):
+def test_a_silence_too_short_for_the_bridge_is_refused_and_a_real_one_makes_it_invalid(
+        lab_graph, tmp_path):
+    import os
+    import signal
+    import time
+
     graph = lab_graph(motion='scripted', placement='offboard')
-    # A silence timeout far below the bridge's poll spacing: the fault fires right after
-    # the arm, as the old 0.1 s default did after one slow poll.
-    result = graph.set_parameter('controller_node', 'imu_silence_timeout_s', 0.001)
+    # 0.2 s < the bridge's request_timeout_s + poll_period_s (0.3 + 0.01 s): refused before
+    # the hold, naming the values (the old 0.1 s default latched the fault on one slow poll).
+    result = graph.set_parameter('controller_node', 'imu_silence_timeout_s', 0.2)
     assert result.successful, result.reason
-    code, summary, proc = trial(graph, tmp_path, 'silenced', '--mode', 'threshold')
+    code, summary, proc = trial(graph, tmp_path, 'too_short', '--mode', 'threshold')
     assert code == 1, proc.output()[-4000:]
+    assert summary['outcome'] == 'failed' and summary['failed_step'] == 'check_boards'
+    assert summary['failure'].startswith(
+        "controller imu_silence_timeout_s=0.2 s must exceed the bridge's request_timeout_s + "
+        'poll_period_s = 0.3 + 0.01 s'), summary['failure']
+
+    # 1 s (the rule holds), and the stream really stops for 1.5 s during the trial (the
+    # bridge process stopped): the controller's fault makes the trial invalid.
+    result = graph.set_parameter('controller_node', 'imu_silence_timeout_s', 1.0)
+    assert result.successful, result.reason
+    out = tmp_path / 'runs'
+    proc = graph.launcher.ros_run(
+        'sgi_release', 'trial', '--ballast', '2', '--placement', 'offboard', '--mode',
+        'threshold', '--output-dir', str(out), '--trial-id', 'silenced',
+        '--settle-omega-dps', '5', '--settle-time-s', '3', '--timeout-s', '9',
+        '--step-timeout-s', '20')
+    proc.wait_for_output(r'\] wait_at_rest', timeout=scaled(60))
+    bridge = graph.procs['bridge_node'].popen
+    os.kill(bridge.pid, signal.SIGSTOP)
+    try:
+        time.sleep(1.5)   # the stall itself (not a wait for a condition): > the 1 s timeout
+    finally:
+        os.kill(bridge.pid, signal.SIGCONT)
+    assert proc.popen.wait(timeout=scaled(90)) == 1, proc.output()[-4000:]
+    summary = read_summary_json(out / 'silenced.json')
     assert summary['outcome'] == 'invalid' and summary['failed_step'] is None, summary
     [reason] = summary['invalid_reasons']
-    assert reason.startswith('controller fault imu_silence '), reason
+    assert reason.startswith('controller fault imu_silence at t = '), reason
     assert [f['fault'] for f in summary['controller_faults']] == ['imu_silence']
     assert 'INVALID: controller fault imu_silence' in proc.output()
     # The bag's own summary record says so too.

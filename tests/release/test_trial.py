@@ -398,3 +398,13 @@ def test_an_incomplete_bag_found_at_the_close_makes_the_trial_invalid():
     assert trial.summary.outcome == 'invalid'
     assert trial.summary.invalid_reasons == [
         'the recorder dropped 3 message(s) while the bag was open']
+
+
+def test_the_imu_silence_rule_against_the_bridge():
+    from sgi_release.trial import silence_rule_problem
+
+    assert silence_rule_problem(0.5, 0.3, 0.01) is None
+    problem = silence_rule_problem(0.1, 0.3, 0.01)
+    assert problem.startswith('controller imu_silence_timeout_s=0.1 s must exceed')
+    assert silence_rule_problem(0.31, 0.3, 0.01) is not None   # equal is not enough
+    assert 'cannot check' in silence_rule_problem(None, 0.3, 0.01)

@@ -77,6 +77,29 @@ def _finite(name: str, value: float, low: float, high: float) -> float:
     return float(value)
 
 
+def silence_rule_problem(controller_silence_s: object, request_timeout_s: object,
+                         poll_period_s: object) -> str | None:
+    """Why the controller's IMU-silence timeout is too short for this bridge, or None.
+
+    The rule (docs/interfaces.md): ``imu_silence_timeout_s`` (controller, s) must exceed the
+    bridge's ``request_timeout_s`` + ``poll_period_s`` (s): a healthy bridge can leave that
+    long a gap (one request that runs into its timeout, then the next poll), and a shorter
+    silence timeout latches the fault on one slow poll and spoils the trial.
+    """
+    values = (controller_silence_s, request_timeout_s, poll_period_s)
+    if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+           for v in values):
+        return (f'cannot check the IMU-silence rule: controller imu_silence_timeout_s='
+                f'{controller_silence_s!r}, bridge request_timeout_s={request_timeout_s!r}, '
+                f'poll_period_s={poll_period_s!r}')
+    gap_s = float(request_timeout_s) + float(poll_period_s)
+    if float(controller_silence_s) > gap_s:
+        return None
+    return (f'controller imu_silence_timeout_s={controller_silence_s:g} s must exceed the '
+            f"bridge's request_timeout_s + poll_period_s = {request_timeout_s:g} + "
+            f'{poll_period_s:g} s: one slow poll would latch the silence fault')
+
+
 def check_rig_limits(condition: TrialCondition) -> TrialCondition:
     """Return ``condition`` if the rig can run it; else TrialConfigError naming the value.
 

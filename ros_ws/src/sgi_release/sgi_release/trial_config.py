@@ -79,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f'{text} (default {getattr(d, field)!r})')
     p.add_argument('--controller-node', default='controller_node',
                    help='name of the controller node whose parameters set the condition')
+    p.add_argument('--bridge-node', default='bridge_node',
+                   help='name of the bridge node whose request_timeout_s and poll_period_s '
+                   "the controller's IMU-silence timeout must exceed (checked before the "
+                   'hold; not checked when no such node runs, e.g. sim_node in its place)')
     return p
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.client import Client
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -49,7 +49,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sgi_release.summary import TrialSummary, write_summary_json
-from sgi_release.trial import Done, Trial, TrialConfig
+from sgi_release.trial import Done, Trial, TrialConfig, silence_rule_problem
 
 # Deeper than the publisher's history: a busy tick must not lose the samples of the fall.
 IMU_SUB_DEPTH = 5000
@@ -73,6 +73,7 @@ class RunnerSettings:
     output_dir: Path
     summary_path: Path | None = None
     controller_node: str = 'controller_node'
+    bridge_node: str = 'bridge_node'
 
 
 class TrialRunnerNode(Node):
@@ -108,6 +109,8 @@ class TrialRunnerNode(Node):
         # controller/state faults count from the arm's own disarm on (older ones are latched
         # records of an earlier trial, delivered in order before that disarm's state).
         self._faults_count = False
+        self._controller_silence_s: object = None  # from the controller's state record
+        self._silence_rule: str | None = None  # None: not checked yet; '' fine; else why not
 
         self._trigger_clients: dict[str, Client] = {
             name: self.create_client(Trigger, name) for name in (
@@ -117,6 +120,10 @@ class TrialRunnerNode(Node):
             # Relative unless given with a leading '/': the controller in this node's
             # namespace, so a rig's graph runs unchanged under a namespace.
             SetParameters, f"{settings.controller_node.rstrip('/')}/set_parameters")
+        # The bridge's request timeout and poll period, for the IMU-silence rule (no such
+        # service with sim_node in the bridge's place: nothing polls, no rule to check).
+        self._bridge_params_client = self.create_client(
+            GetParameters, f"{settings.bridge_node.rstrip('/')}/get_parameters")
         self._metadata_pub = self.create_publisher(String, topics.TRIAL_METADATA.name,
                                                    topic_profile(topics.TRIAL_METADATA))
         self._events_pub = self.create_publisher(String, topics.TRIAL_EVENTS.name,
@@ -226,6 +233,7 @@ class TrialRunnerNode(Node):
         except RecordError as exc:
             self._reject(topics.CONTROLLER_STATE.name, exc)
             return
+        self._controller_silence_s = state.config.get('imu_silence_timeout_s')
         if state.fault is not None and state.armed and self._faults_count:
             self.trial.on_controller_fault(state.fault, self.get_clock().now().nanoseconds,
                                            f'controller/state {state.condition}')
@@ -344,12 +352,46 @@ class TrialRunnerNode(Node):
         if self._release_hears_imu_s is None \
                 or now - self._release_hears_imu_s >= RELEASE_DIAG_FRESH_S:
             missing.append('release_node hearing imu/data_raw (its /diagnostics)')
+        if self._controller_silence_s is None:
+            missing.append('controller/state')
+        self._check_missing = missing
         if missing:
-            # Not yet; the trial's check timeout reports what is still missing.
-            self._check_missing = missing
+            return  # not yet; the trial's check timeout reports what is still missing
+        if self._silence_rule in (None, 'pending'):
+            if self._silence_rule is None:
+                self._check_silence_rule()
             return
         self._check = None
+        if self._silence_rule:
+            done(False, self._silence_rule)
+            return
         self._trigger('magnet/hold', done)
+
+    def _check_silence_rule(self) -> None:
+        """Ask the bridge (once) for the two values the IMU-silence rule needs."""
+        if not self._bridge_params_client.service_is_ready():
+            bridge = self.settings.bridge_node.rstrip('/').rpartition('/')[2]
+            if any(name == bridge for name, _ns in self.get_node_names_and_namespaces()):
+                return  # the bridge is there, its service not discovered yet: next poll
+            self._silence_rule = ''  # no bridge (sim_node in its place)
+            self.get_logger().info('no bridge parameter service: the IMU-silence rule is not '
+                                   "checked (sim_node in the bridge's place)")
+            return
+        self._silence_rule = 'pending'
+        request = GetParameters.Request()
+        request.names = ['request_timeout_s', 'poll_period_s']
+        future = self._bridge_params_client.call_async(request)
+
+        def answered(f: Future) -> None:
+            exc = f.exception()
+            if exc is not None:
+                self._silence_rule = f'bridge parameters for the IMU-silence rule: {exc}'
+                return
+            timeout_s, poll_s = (v.double_value for v in f.result().values)
+            self._silence_rule = silence_rule_problem(self._controller_silence_s, timeout_s,
+                                                      poll_s) or ''
+
+        future.add_done_callback(answered)
 
     def calibrate(self, done: Done) -> None:
         self._trigger('calibrate_gyro', done)
@@ -518,5 +560,6 @@ def main(args: list[str] | None = None) -> int:
     except SgiReleaseError as exc:
         print(f'trial: {exc}', file=sys.stderr)
         return 2
-    settings = RunnerSettings(ns.trial_id, ns.output_dir, ns.summary_path, ns.controller_node)
+    settings = RunnerSettings(ns.trial_id, ns.output_dir, ns.summary_path, ns.controller_node,
+                              ns.bridge_node)
     return run_node(lambda: TrialRunnerNode(condition, config, settings), argv, name='trial')
