@@ -13,8 +13,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-LEASE_MS = 1000          # the shipped pump_lease_ms
-HEARTBEAT_TIMEOUT_S = 0.5  # the shipped controller_heartbeat_timeout_s
+LEASE_MS = 1500            # the shipped pump_lease_ms
 
 
 class Rig:

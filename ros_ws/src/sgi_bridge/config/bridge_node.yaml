@@ -18,8 +18,8 @@
       duty: 1.0
       latch: true
       max_on_ms: 0
-    pump_lease_ms: 1000
-    controller_heartbeat_timeout_s: 0.5
+    pump_lease_ms: 1500
+    controller_heartbeat_timeout_s: 1.0
     pump_off_timeout_s: 2.0
     diagnostics_period_s: 1.0
     silence_timeout_s: 0.5

@@ -62,12 +62,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'long (contract 1.1 max_on_ms, 10..10000; 0: no limit). The controller sets it '
               'from its max_inflation_s at arm', 'ms', 0, MAX_ON_MAX_MS,
               validator=_check_max_on_ms),
-    ParamSpec('pump_lease_ms', 1000,
+    ParamSpec('pump_lease_ms', 1500,
               'Lease of every nonzero pump duty (contract 1.1 lease_ms): the board turns the '
               'pump off itself when the bridge did not renew it for this long (renewed every '
               'quarter of it while the claiming controller is alive and armed)', 'ms',
               PUMP_LEASE_MIN_MS, PUMP_LEASE_MAX_MS, read_only=True),
-    ParamSpec('controller_heartbeat_timeout_s', 0.5,
+    ParamSpec('controller_heartbeat_timeout_s', 1.0,
               'No controller/heartbeat of the pump claim for this long -> the claim ends and '
               'the pump is switched off at once', 's', 0.15, 5.0),
     ParamSpec('pump_off_timeout_s', 2.0,
@@ -115,8 +115,8 @@ class BridgeConfig:
     autonomous_duty: float = 1.0
     autonomous_latch: bool = True
     autonomous_max_on_ms: int = 0
-    pump_lease_ms: int = 1000
-    controller_heartbeat_timeout_s: float = 0.5
+    pump_lease_ms: int = 1500
+    controller_heartbeat_timeout_s: float = 1.0
     pump_off_timeout_s: float = 2.0
     diagnostics_period_s: float = 1.0
     silence_timeout_s: float = 0.5

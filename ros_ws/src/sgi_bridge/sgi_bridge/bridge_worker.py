@@ -122,6 +122,11 @@ class BridgeWorker:
         #: oldest buffered.
         self._from_newest = False
         self._last_pump_duty: float | None = None
+        # Monotonic time (ns) of the last pump reply and its duty: a poll or /info sent before
+        # it may carry the board's duty from before that request (replies of two connections
+        # arrive in any order), so it neither confirms an off nor is published.
+        self._pump_reply_ns = 0
+        self._pump_reply_duty: float | None = None
         self._battery_v: float | None = None
         # Counters (read by diagnostics under the lock).
         self.published = 0
@@ -265,10 +270,13 @@ class BridgeWorker:
             self.info = info
             self._battery_v = info.battery_v
             self.round_trips_ms.append(exchange.round_trip_ns * 1e-6)
-        self._last_pump_duty = info.pump_duty
+        fresh = exchange.t_send_ns >= self._pump_reply_ns
+        duty = info.pump_duty if fresh or self._pump_reply_duty is None \
+            else self._pump_reply_duty
+        self._last_pump_duty = duty
         self._observe_board_pump(info.pump_duty, info.autonomous.enabled,
-                                 info.pump_lease_expired_t_us, info)
-        self._sink.publish_state(info.battery_v, info.pump_duty)
+                                 info.pump_lease_expired_t_us, info, fresh=fresh)
+        self._sink.publish_state(info.battery_v, duty)
         self._handle_triggered(info.autonomous.triggered)
 
     def _poll(self, config: BridgeConfig) -> bool:
@@ -276,6 +284,7 @@ class BridgeWorker:
         after = self.validator.last_seq
         if self.validator.boot_id != self._sync_boot_id:
             after = None
+        polled_ns = self.host_clock.monotonic_ns()  # before the request(s): see _pump_reply_ns
         if after is None and not self._from_newest:
             batch = self._oldest_batch(config)
         else:
@@ -322,8 +331,10 @@ class BridgeWorker:
             self.rejected.update(report.rejected)
             self._battery_v = batch.battery_v
             self._rate_window.append((now_s, self.published))
-        self._observe_board_pump(batch.pump_duty, None, batch.pump_lease_expired_t_us)
-        if batch.pump_duty != self._last_pump_duty:
+        fresh = polled_ns >= self._pump_reply_ns
+        self._observe_board_pump(batch.pump_duty, None, batch.pump_lease_expired_t_us,
+                                 fresh=fresh)
+        if fresh and batch.pump_duty != self._last_pump_duty:
             self._last_pump_duty = batch.pump_duty
             self._sink.publish_state(batch.battery_v, batch.pump_duty)
         self._handle_triggered(batch.triggered)
@@ -413,8 +424,9 @@ class BridgeWorker:
 
     def _observe_board_pump(self, duty: float, autonomous_enabled: bool | None,
                             lease_expired_t_us: int | None,
-                            info: IntruderInfo | None = None) -> None:
-        """The board's reported pump state (every /info and /samples reply)."""
+                            info: IntruderInfo | None = None, fresh: bool = True) -> None:
+        """The board's reported pump state (every /info and /samples reply); ``fresh``
+        False: the request went out before the last pump reply, its duty may be older."""
         if info is not None and self.pump.lease_supported is None:
             supported = info.contract_1_1
             self.pump.set_lease_supported(supported)
@@ -430,6 +442,8 @@ class BridgeWorker:
             self._sink.log('warn', f'the board ended a pump lease itself (t_us '
                            f'{lease_expired_t_us}): no renewal reached it within '
                            f'{self.pump.lease_ms} ms')
+        if not fresh:
+            return
         if autonomous_enabled is None:
             autonomous_enabled = bool(self.info and self.info.autonomous.enabled)
         with self._pump_cv:
@@ -490,6 +504,9 @@ class BridgeWorker:
         except errors.DeviceError as exc:
             self._pump_failed(request, what, exc)
             return
+        self._pump_reply_ns = self.host_clock.monotonic_ns()
+        if reply_duty is not None:
+            self._pump_reply_duty = reply_duty
         with self._pump_cv:
             if request.autonomous_off:
                 self.autonomous_enabled = False

@@ -43,6 +43,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
+from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -79,6 +80,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from sgi_control import ros_conv
 
+#: The heartbeat stops when the executor has not run for this long, s.
+HEARTBEAT_STALL_S = 1.0
 TICK_PERIOD_S = 0.01          # silence / max-inflation checks; 10x finer than the default timeout
 DIAGNOSTICS_PERIOD_S = 1.0
 DIAGNOSTIC_NAME = 'sgi_control: controller'
@@ -166,10 +169,18 @@ class ControllerNode(Node):
             String, topics.CONTROLLER_HEARTBEAT.name, topic_profile(topics.CONTROLLER_HEARTBEAT))
         self.create_subscription(Float32, topics.PUMP_DUTY.name, self._on_board_duty,
                                  topic_profile(topics.PUMP_DUTY), callback_group=self._io_group)
-        # Steady time: on sim time /clock may stall, and the bridge times the heartbeat on
-        # its host's monotonic clock.
+        # The heartbeat goes out from its own thread, so a burst of IMU work on a loaded
+        # machine cannot starve it; it stops when this executor has not run the steady timer
+        # below for HEARTBEAT_STALL_S (a stuck controller lets its claim lapse). Steady time:
+        # on sim time /clock may stall, and the bridge times the heartbeat on its host's
+        # monotonic clock.
+        self._executor_alive_s = time.monotonic()
         self.create_timer(HEARTBEAT_PERIOD_S, self._on_heartbeat_timer,
                           callback_group=self._io_group, clock=self._steady)
+        self._heartbeat_stop = threading.Event()
+        self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop,
+                                                  name='sgi-controller-heartbeat', daemon=True)
+        self._heartbeat_thread.start()
         self._bridge_params_client = self.create_client(
             SetParameters, f'{self._bridge_node}/set_parameters',
             callback_group=self._client_group)
@@ -486,8 +497,17 @@ class ControllerNode(Node):
                 session, self._node_fqn, armed=True).to_json()))
 
     def _on_heartbeat_timer(self) -> None:
-        self._publish_heartbeat()
+        self._executor_alive_s = time.monotonic()
         self._check_off_watch()
+
+    def _heartbeat_loop(self) -> None:
+        while not self._heartbeat_stop.wait(HEARTBEAT_PERIOD_S):
+            if time.monotonic() - self._executor_alive_s > HEARTBEAT_STALL_S:
+                continue  # the executor is stuck: no proof of an armed, working controller
+            try:
+                self._publish_heartbeat()
+            except (RCLError, InvalidHandle):
+                return  # the context is shutting down
 
     def _on_board_duty(self, msg: Float32) -> None:
         with self._lock:
@@ -676,6 +696,7 @@ class ControllerNode(Node):
         self._pump_pub.wait_for_all_acked(Duration(seconds=1.0))
         with self._lock:
             session, self._session = self._session, None
+        self._heartbeat_stop.set()
         if session is not None:
             self._heartbeat_pub.publish(String(data=PumpHeartbeat(
                 session, self._node_fqn, armed=False).to_json()))
@@ -691,6 +712,13 @@ class ControllerNode(Node):
         else:
             self.get_logger().error('controller stopped: pump off NOT confirmed by the board '
                                     f'within {self._pump_off_timeout_s:g} s')
+
+
+    def destroy_node(self) -> None:
+        self._heartbeat_stop.set()
+        if self._heartbeat_thread.is_alive():
+            self._heartbeat_thread.join(timeout=1.0)
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
