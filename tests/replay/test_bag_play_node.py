@@ -133,8 +133,10 @@ def test_pump_commands_are_replayed_only_when_asked_and_never_next_to_a_live_rig
     # actuation is allowed, unless the live graph is allowed too.
     rig = rclpy.create_node('controller_node', namespace='rig1', context=ros_node.context)
     try:
+        # (Waiting for our subscriber: the player has then discovered this process.)
         player = launcher.ros_run('sgi_recording', 'bag_play', str(bag), '--topics',
-                                  'pump/command', '--allow-actuation')
+                                  'pump/command', '--allow-actuation',
+                                  '--wait-for-subscribers', '1')
         assert exit_code(player, 60) == 2, player.output()[-3000:]
         assert 'bag_play refused: a live rig is on this domain (/rig1/controller_node)' \
             in player.output()

@@ -29,10 +29,12 @@ the data), at HZ wall rate, also while waiting or paused (held at the start). Th
 Safety on a live graph: the protected topics (``sgi_recording.replay.protected_reason``:
 pump commands, the release, the magnet, the controller's records, the interlocks' inputs,
 the trial's records, ``/diagnostics``) are left out unless ``--allow-actuation``. And the
-player does not play at all next to a live rig: it first watches the graph for
-:data:`LIVE_GRAPH_DISCOVERY_S`, and while a node of the rig (:data:`RIG_NODES`, in any
-namespace) is on the domain it refuses - before the start and at any time during the
-replay - with one line and exit 2, unless ``--allow-live-graph``.
+player does not play at all next to a live rig: it watches the graph for
+:data:`LIVE_GRAPH_DISCOVERY_S` once its subscribers are there (so the participants it is to
+publish to have been discovered, under load too) and looks again right before the first
+message; while a node of the rig (:data:`RIG_NODES`, in any namespace) is on the domain it
+refuses - before the start and at any time during the replay - with one line and exit 2,
+unless ``--allow-live-graph``.
 """
 
 from __future__ import annotations
@@ -78,7 +80,8 @@ EXIT_LIVE_GRAPH = 2
 # Nodes of a running rig: a replay next to one is refused unless --allow-live-graph.
 RIG_NODES = ('bridge_node', 'controller_node', 'release_node', 'sim_node', 'trial_runner',
              'recorder_node')
-LIVE_GRAPH_DISCOVERY_S = 1.0  # wall s of discovery before the first message is published
+LIVE_GRAPH_DISCOVERY_S = 1.0  # wall s of discovery after the subscribers matched, before
+                              # the first message is published
 LIVE_GRAPH_CHECK_S = 0.5      # then the graph is looked at this often
 
 
@@ -183,7 +186,7 @@ class BagPlayNode(Node):
         self._play_started_ns: int | None = None
         self._last_wait_log_ns = 0
         self._allow_live = bool(getattr(ns, 'allow_live_graph', False))
-        self._started_ns = time.monotonic_ns()
+        self._ready_since_ns: int | None = None  # when the subscribers were first there
         self._last_graph_check_ns = 0
 
         self._topic_pubs = {}
@@ -254,20 +257,20 @@ class BagPlayNode(Node):
                 f'replay, {self._published} messages published')
 
     # ---- playing ----------------------------------------------------------------------------
-    def _live_rig_nodes(self, now: int) -> list[str] | None:
+    def _live_rig_nodes(self, now: int, force: bool = False) -> list[str] | None:
         """The rig's nodes on the domain (None: not due for a look yet)."""
-        if now - self._last_graph_check_ns < LIVE_GRAPH_CHECK_S * NS_PER_S:
+        if not force and now - self._last_graph_check_ns < LIVE_GRAPH_CHECK_S * NS_PER_S:
             return None
         self._last_graph_check_ns = now
         return sorted(f'{ns.rstrip("/")}/{name}'
                       for name, ns in self.get_node_names_and_namespaces()
                       if name in RIG_NODES)
 
-    def _refuse_live_graph(self, now: int) -> bool:
+    def _refuse_live_graph(self, now: int, force: bool = False) -> bool:
         """True (and done, exit 2) when a rig node is on the domain and that was not allowed."""
         if self._allow_live or self._state == 'done':
             return False
-        live = self._live_rig_nodes(now)
+        live = self._live_rig_nodes(now, force)
         if not live:
             return False
         self.get_logger().error(
@@ -282,10 +285,12 @@ class BagPlayNode(Node):
         now = time.monotonic_ns()
         if self._refuse_live_graph(now):
             return
-        if self._state == 'waiting':
+        if self._state == 'waiting' and self._subscribers_ready(now):
+            if self._ready_since_ns is None:
+                self._ready_since_ns = now
             discovering = not self._allow_live and \
-                now - self._started_ns < LIVE_GRAPH_DISCOVERY_S * NS_PER_S
-            if not discovering and self._subscribers_ready(now):
+                now - self._ready_since_ns < LIVE_GRAPH_DISCOVERY_S * NS_PER_S
+            if not discovering and not self._refuse_live_graph(now, force=True):
                 self._state = 'paused'
                 if not self._hold_paused:
                     self._start_playing()
