@@ -109,9 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seconds-500', type=float, default=None,
                         help='measured time of the 500 Hz session, s (default seconds / 3)')
     parser.add_argument('--pump-commands', type=int, default=40,
-                        help='pump/command round trips per session (the bridge forwards '
-                             'them only while a controller holds the pump claim: without '
-                             'one the column reads n=0)')
+                        help='pump/command round trips per session (the column counts '
+                             'those the board showed within 2 s: n=0 when the bridge '
+                             'refused them)')
     parser.add_argument('--phase-s', type=float, default=4.0,
                         help='length of each phase of the fault timeline, s (default 4)')
     parser.add_argument('--no-write', action='store_true', help='print only')
