@@ -147,6 +147,9 @@ def test_a_stray_publisher_cannot_switch_the_pump_on_disarmed_or_armed(
     assert board.pump_duty == 0.0
     # a claim is refused while another node publishes pump/command: the stray goes first
     rig.start_controller(mode='threshold')
+    # both publishers in the graph (the bridge's graph cache learns them at the same time)
+    assert wait_until(lambda: len(ros_node.node.get_publishers_info_by_topic(
+        '/pump/command')) >= 2, 10)
     refused = rig.arm()
     assert not refused.success and 'several nodes' in refused.message, refused.message
     ros_node.node.destroy_publisher(stray)

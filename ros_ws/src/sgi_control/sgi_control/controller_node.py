@@ -116,8 +116,10 @@ class ControllerNode(Node):
         self._session: str | None = None
         self._node_fqn = self.get_fully_qualified_name()
         self._board_duty: float | None = None
-        self._board_zero_reports = 0
-        # (steady deadline s, zero reports seen when the off was commanded, what it was for)
+        # Publication time (the publisher's wall clock, ns) of the newest duty-0 report: a
+        # report published before an off was commanded (still queued here) confirms nothing.
+        self._board_zero_published_ns = 0
+        # (steady deadline s, wall time ns the off was commanded, what it was for)
         self._off_watch: tuple[float, int, str] | None = None
         self._pump_off_failure = ''
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -509,11 +511,15 @@ class ControllerNode(Node):
             except (RCLError, InvalidHandle):
                 return  # the context is shutting down
 
-    def _on_board_duty(self, msg: Float32) -> None:
+    def _on_board_duty(self, msg: Float32, info: Any) -> None:
+        # Two required arguments: rclpy then hands over the MessageInfo (a dict) too.
+        published_ns = info.get('source_timestamp') if isinstance(info, dict) else None
         with self._lock:
             self._board_duty = float(msg.data)
             if self._board_duty == 0.0:
-                self._board_zero_reports += 1
+                self._board_zero_published_ns = max(
+                    self._board_zero_published_ns,
+                    published_ns if published_ns else time.time_ns())
         self._check_off_watch()
 
     def _watch_off(self, what: str) -> None:
@@ -521,20 +527,20 @@ class ControllerNode(Node):
         if not self._require_claim:
             return  # no pump owner (a replay): nothing reports the duty
         with self._lock:
-            self._off_watch = (time.monotonic() + self._pump_off_timeout_s,
-                               self._board_zero_reports, what)
+            self._off_watch = (time.monotonic() + self._pump_off_timeout_s, time.time_ns(),
+                               what)
 
     def _off_confirmed(self) -> bool:
         with self._lock:
             watch = self._off_watch
-            return watch is None or self._board_zero_reports > watch[1]
+            return watch is None or self._board_zero_published_ns >= watch[1]
 
     def _check_off_watch(self) -> None:
         with self._lock:
             watch = self._off_watch
             if watch is None:
                 return
-            if self._board_zero_reports > watch[1]:
+            if self._board_zero_published_ns >= watch[1]:
                 self._off_watch = None
                 return
             if time.monotonic() < watch[0]:
