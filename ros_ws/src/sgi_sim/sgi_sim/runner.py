@@ -270,10 +270,10 @@ class SimRunner:
             return f'sim{self._pump_claims:06d}'
 
     def release_pump(self) -> None:
-        """``pump/claim`` false: the pump off before the next sample, as the bridge does
-        (nothing is posted when it is off already: the controller's own 0 came first)."""
-        if self.board.pump_duty != 0.0:
-            self.pump(0.0)
+        """``pump/claim`` false. The controller publishes its ``pump/command`` 0 before it
+        releases, and that command is in the lockstep stream already; a second off posted
+        from this service thread would land at a time no lockstep decides (and add a
+        ``pump/duty`` message the trial's bag may not get), so nothing is posted here."""
 
     def recorder_status(self, recording: bool | None) -> None:
         """The recorder's state (``recorder/status``) for the release interlock."""

@@ -311,14 +311,15 @@ class SimNode(Node):
 
     def _on_claim(self, request, response):
         """``pump/claim``: granted at once (a simulation has one controller); the release
-        commands the pump off like the bridge's. Heartbeats are not watched: the lockstep
-        already stops the plant when the controller stops acknowledging."""
+        only answers (the controller's own pump/command 0 precedes it in the lockstep
+        stream). Heartbeats are not watched: the lockstep already stops the plant when the
+        controller stops acknowledging."""
         response.success = True
         if request.data:
             response.message = claim_answer(self.runner.claim_pump())
         else:
             self.runner.release_pump()
-            response.message = 'released; pump off'
+            response.message = 'released'
         return response
 
     def _on_hold(self, request, response):
