@@ -308,9 +308,9 @@ class ControllerNode(Node):
             # The firmware holds the pump; take it back, then switch the pump off.
             self._call_enable(False, then_pump_off=True)
         elif not onboard_threshold:
-            self._publish_pump(decision.pump_duty)
             if decision.pump_duty == 0.0:
                 self._watch_off(decision.reason or 'pump off')
+            self._publish_pump(decision.pump_duty)
         self._publish_state()
 
     def _on_rule_trigger(self, event: TriggerEvent) -> None:
@@ -523,7 +523,11 @@ class ControllerNode(Node):
         self._check_off_watch()
 
     def _watch_off(self, what: str) -> None:
-        """An off command went out: the board must report duty 0 within the timeout."""
+        """An off command goes out next: the board must report duty 0 within the timeout.
+
+        Called before the command is published: a board (or bridge) that answers within
+        microseconds stamps its report before a watch started after the publish would.
+        """
         if not self._require_claim:
             return  # no pump owner (a replay): nothing reports the duty
         with self._lock:
@@ -596,8 +600,8 @@ class ControllerNode(Node):
                 self.get_logger().error(f'disarm: {error}')
         with self._lock:
             self._pump_off_failure = ''
-        self._publish_pump(0.0)
         self._watch_off('disarm')
+        self._publish_pump(0.0)
         released = await self._release_pump()
         if released is not None:
             ok, message = False, f'{message}; releasing the pump claim: {released}'
@@ -624,8 +628,8 @@ class ControllerNode(Node):
 
         def done(_future: Any) -> None:
             if then_pump_off:
-                self._publish_pump(0.0)
                 self._watch_off('fault: autonomous mode off, pump off')
+                self._publish_pump(0.0)
 
         future.add_done_callback(done)
 
@@ -690,8 +694,8 @@ class ControllerNode(Node):
             onboard_armed = self._rule.armed and self._armed_placement == 'onboard'
             self._rule.disarm()
             self._flush_trigger_record()
-        self._publish_pump(0.0)
         self._watch_off('shutdown')
+        self._publish_pump(0.0)
         if onboard_armed and self._enable_client.service_is_ready():
             future = self._enable_client.call_async(SetBool.Request(data=False))
             executor.spin_until_future_complete(future, timeout_sec=1.0)
