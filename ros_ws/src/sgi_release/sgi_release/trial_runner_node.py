@@ -103,6 +103,7 @@ class TrialRunnerNode(Node):
         self._recorder_dropped: int | None = None  # the last status's total
         self._dropped_at_start: int | None = None  # ... when recorder/start was asked
         self._recorder_received: int | None = None
+        self._received_at_stop: int | None = None
         self._bag_path: str | None = None
         self._bag_confirmed = False  # a status said recording into our bag
         self._bag_problems: list[str] = []
@@ -456,6 +457,11 @@ class TrialRunnerNode(Node):
         # IMU samples since the bag opened (bounded, then close anyway).
         wait_s = min(RECORDER_CATCH_UP_S, 0.5 * self.trial.config.step_timeout_s)
         self._pending_stop = (done, self._now_s() + wait_s)
+        # The recorder's own count, as of now: what it had received when the stop was asked
+        # must be written. Its later counts keep growing while the stream goes on (a queue
+        # always holds a few messages), and what it receives after the stop request is not
+        # the trial's; the stop itself closes the bag only after everything queued before it.
+        self._received_at_stop = self._recorder_received
         self._poll_stop()
 
     def _bag_problem(self, problem: str) -> None:
@@ -466,9 +472,9 @@ class TrialRunnerNode(Node):
     def _poll_stop(self) -> None:
         done, deadline = self._pending_stop
         behind = (self._imu_since_bag or 0) - self._recorder_messages
-        if self._recorder_received is not None:
+        if self._received_at_stop is not None:
             # The recorder's own count: every message it received for the bag, written.
-            behind = max(behind, self._recorder_received - self._recorder_messages)
+            behind = max(behind, self._received_at_stop - self._recorder_messages)
         if behind > 0 and self._now_s() < deadline and self.trial.failed_step is None:
             return
         self._pending_stop = None
