@@ -27,9 +27,11 @@ def test_a_silence_too_short_for_the_bridge_is_refused_and_a_real_one_makes_it_i
         lab_graph, tmp_path):
     import os
     import signal
-    import time
+
+    from std_msgs.msg import String
 
     graph = lab_graph(motion='scripted', placement='offboard')
+    states = TopicLog(graph.ros, String, 'controller/state', latched_qos())
     # 0.2 s < the bridge's request_timeout_s + poll_period_s (0.3 + 0.01 s): refused before
     # the hold, naming the values (the old 0.1 s default latched the fault on one slow poll).
     result = graph.set_parameter('controller_node', 'imu_silence_timeout_s', 0.2)
@@ -41,8 +43,9 @@ def test_a_silence_too_short_for_the_bridge_is_refused_and_a_real_one_makes_it_i
         "controller imu_silence_timeout_s=0.2 s must exceed the bridge's request_timeout_s + "
         'poll_period_s = 0.3 + 0.01 s'), summary['failure']
 
-    # 1 s (the rule holds), and the stream really stops for 1.5 s during the trial (the
-    # bridge process stopped): the controller's fault makes the trial invalid.
+    # 1 s (the rule holds), and the stream really stops during the trial (the bridge
+    # process stopped, until the controller reports the silence): the controller's fault
+    # makes the trial invalid.
     result = graph.set_parameter('controller_node', 'imu_silence_timeout_s', 1.0)
     assert result.successful, result.reason
     out = tmp_path / 'runs'
@@ -55,7 +58,9 @@ def test_a_silence_too_short_for_the_bridge_is_refused_and_a_real_one_makes_it_i
     bridge = graph.procs['bridge_node'].popen
     os.kill(bridge.pid, signal.SIGSTOP)
     try:
-        time.sleep(1.5)   # the stall itself (not a wait for a condition): > the 1 s timeout
+        # The stream stays stopped until the controller says it saw the silence.
+        assert wait_until(lambda: any(json_of(m).get('fault') == 'imu_silence'
+                                      for m in states.snapshot()), scaled(20))
     finally:
         os.kill(bridge.pid, signal.SIGCONT)
     assert proc.popen.wait(timeout=scaled(90)) == 1, proc.output()[-4000:]
