@@ -110,6 +110,23 @@ class SessionResult:
     bridge_log_tail: str = ''
 
 
+
+def _watch_link_diagnostics(node) -> dict[str, str]:
+    """The bridge's newest 'sgi_bridge: intruder link' diagnostics values, kept up to date
+    by a subscription on ``node`` (the dict is replaced in place at each status)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    diagnostics: dict[str, str] = {}
+
+    def on_diagnostics(msg) -> None:
+        for status in msg.status:
+            if status.name == 'sgi_bridge: intruder link':
+                diagnostics.clear()
+                diagnostics.update({kv.key: kv.value for kv in status.values})
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    return diagnostics
+
 def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50.0,
                 jitter_ms: float = 2.0, pump_commands: int = 0, settle_s: float = 1.5,
                 workdir: Path | None = None, log=print,
@@ -123,7 +140,6 @@ def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50
     ``GET /info``) measured during the run.
     """
     ensure_local_dds()
-    from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from std_msgs.msg import Float32
@@ -161,15 +177,7 @@ def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50
         procs.append(intruder)
         url = intruder.wait_for(_LISTENING, 30).group(1)
         recorder = ImuStreamRecorder(node)
-        diagnostics: dict[str, str] = {}
-
-        def on_diagnostics(msg) -> None:
-            for status in msg.status:
-                if status.name == 'sgi_bridge: intruder link':
-                    diagnostics.clear()
-                    diagnostics.update({kv.key: kv.value for kv in status.values})
-
-        node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        diagnostics = _watch_link_diagnostics(node)
         spin.start()
         bridge = ChildProcess([installed_executable('bridge_node'), '--ros-args', '-p',
                                f'device_url:={url}'], tmp / 'bridge_node.log')
@@ -282,10 +290,10 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
     process, ``bridge_node`` as a process, a subscriber here; healthy for ``phase_s``,
     then each fault of :data:`FAULT_TIMELINE` for ``phase_s`` followed by ``phase_s``
     healthy. Every sample the board took is classified by its true time into the phase it
-    fell in; healthy phases pooled give the figures the issue targets.
+    fell in; healthy phases pooled give the figures the benchmark reports (published
+    fraction, stamp error p50/p99).
     """
     ensure_local_dds()
-    from diagnostic_msgs.msg import DiagnosticArray
     import numpy as np
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -306,15 +314,7 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     recorder = ImuStreamRecorder(node)
-    diagnostics: dict[str, str] = {}
-
-    def on_diagnostics(msg) -> None:
-        for status in msg.status:
-            if status.name == 'sgi_bridge: intruder link':
-                diagnostics.clear()
-                diagnostics.update({kv.key: kv.value for kv in status.values})
-
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    diagnostics = _watch_link_diagnostics(node)
 
     def spin() -> None:
         try:
