@@ -23,6 +23,7 @@ from .errors import (
 )
 from .layout import (
     BODY_SIZE,
+    PAIR_OUT,
     TALLY_SIZE,
     ContactLaw,
     Grains,
@@ -287,10 +288,8 @@ class Engine:
         self._pi, self._pj, self._hist, self._pair_start = pi, pj, hist, start
         self._inc_start, self._inc = K.build_incidence(self._n, pi, pj)
         npairs = pi.shape[0]
-        self._pf = np.zeros((npairs, 2))
-        self._ptq = np.zeros((npairs, 2))
-        self._pvir = np.zeros((npairs, 2))
-        self._pfn = np.zeros(npairs)
+        self._pconst = K.pair_constants(self._rad, self._mass, pi, pj)
+        self._pout = np.zeros((npairs, PAIR_OUT))
         self._disp[:] = 0.0
         body = self._b
         if body['present']:
@@ -323,8 +322,8 @@ class Engine:
 
     def _pairs(self) -> Pairs:
         return Pairs(i=self._pi, j=self._pj, hist=self._hist, row_start=self._pair_start,
-                     inc_start=self._inc_start, inc=self._inc, force=self._pf,
-                     torque=self._ptq, virial=self._pvir, fn=self._pfn)
+                     inc_start=self._inc_start, inc=self._inc, const=self._pconst,
+                     out=self._pout)
 
     def _near_body(self) -> NearBody:
         return NearBody(grain=self._near, slot=self._near_slot, hist=self._hb,
@@ -334,7 +333,8 @@ class Engine:
 
     def _forces(self, update: bool):
         return K.compute_forces(self._grains(), self._pairs(), self._near_body(), self._body,
-                                self._law, self._settings, update, False, self._partials)
+                                self._law, self._settings, update, False, self._partials,
+                                False)
 
     def _compute_forces(self, update: bool) -> None:
         red = self._forces(update)
@@ -390,14 +390,17 @@ class Engine:
         if threads is None:
             threads = 1
         threads = min(int(threads), numba.config.NUMBA_NUM_THREADS)
+        if threads == 1:
+            # no parallel region at all: the same chunks, in order, on this thread
+            return self._step(n_steps, False)
         previous = numba.get_num_threads()
         numba.set_num_threads(threads)
         try:
-            return self._step(n_steps)
+            return self._step(n_steps, True)
         finally:
             numba.set_num_threads(previous)
 
-    def _step(self, n_steps: int) -> dict[str, np.ndarray]:
+    def _step(self, n_steps: int, parallel: bool) -> dict[str, np.ndarray]:
         every = int(self.cfg.output_every)
         rows = []
         remaining = n_steps
@@ -406,7 +409,8 @@ class Engine:
             samples = np.zeros((nmax, K.NSAMPLE))
             status, done, ns, who_i, who_j, value = K.run_steps(
                 remaining, every, self._grains(), self._pairs(), self._near_body(),
-                self._body, self._tal, self._law, self._settings, self._partials, samples)
+                self._body, self._tal, self._law, self._settings, self._partials, samples,
+                parallel)
             if ns:
                 rows.append(samples[:ns].copy())
             remaining -= done
@@ -544,12 +548,12 @@ class Engine:
     def snapshot(self) -> Snapshot:
         """Positions, radii and the contacts in force now (full-step velocities in damping)."""
         npairs = self._pi.shape[0]
-        pairs = self._pairs()._replace(
-            hist=self._hist.copy(), force=np.zeros((npairs, 2)), torque=np.zeros((npairs, 2)),
-            virial=np.zeros((npairs, 2)), fn=np.zeros(npairs))
+        pairs = self._pairs()._replace(hist=self._hist.copy(),
+                                       out=np.zeros((npairs, PAIR_OUT)))
         partials = new_partials()
-        K.pair_pass(self._grains(), pairs, self._law, self._settings, False, partials.pairs)
-        pfn = pairs.fn
+        K.pair_pass_serial(self._grains(), pairs, self._law, self._settings, False,
+                           partials.pairs)
+        pfn = pairs.out[:, 6]
         on = pfn > 0.0
         body_grains = np.zeros(0, np.int64)
         body_force = np.zeros((0, 2))
@@ -569,7 +573,7 @@ class Engine:
             on_bl = near.bladder_fn[touch] > 0.0
         return Snapshot(time=self.time, pos=self._pos.copy(), radius=self._rad.copy(),
                         pairs=np.stack([self._pi[on], self._pj[on]], axis=1),
-                        pair_force=pairs.force[on].copy(), pair_fn=pfn[on].copy(),
+                        pair_force=pairs.out[on, 0:2].copy(), pair_fn=pfn[on].copy(),
                         body_grains=body_grains, body_force=body_force, body_on_bladder=on_bl)
 
     # ------------------------------------------------------------------ control

@@ -18,7 +18,7 @@ import math
 from numba import njit, prange
 import numpy as np
 
-from .layout import NCHUNK, BodyPose, Reduced
+from .layout import NCHUNK, PAIR_CONST, PAIR_OUT, BodyPose, Reduced
 
 # ---- status codes
 ST_OK, ST_REBUILD, ST_OVERLAP, ST_NONFINITE, ST_DISPLACEMENT, ST_ENERGY = 0, 1, 2, 3, 4, 5
@@ -35,7 +35,7 @@ SAMPLE_COLUMNS = ('time', 'x', 'y', 'theta', 'vx', 'vy', 'omega', 'fx', 'fy', 't
 NSAMPLE = len(SAMPLE_COLUMNS)
 
 
-@njit(inline='always', cache=True)
+@njit(inline='always', cache=True, error_model='numpy')
 def _contact(nx, ny, hx, hy, delta, vrx, vry, wsum, reff, meff, s, law, update):
     """One Hertz contact, LAMMPS gran/hertz/history. n from j to i (unit), h: the half-step
     normal for the history increment (synchronized Verlet), vr = v_i - v_j at the contact
@@ -83,99 +83,129 @@ def _contact(nx, ny, hx, hy, delta, vrx, vry, wsum, reff, meff, s, law, update):
     return fn, ft, s, en, et, pd, pt
 
 
-@njit(parallel=True, cache=True)
-def pair_pass(grains, pairs, law, settings, update, partials):
-    """Forces of all grain-grain pairs into their own slots; chunk partials."""
+@njit(cache=True, error_model='numpy')
+def _pair_pass_chunk(c, grains, pairs, law, settings, update, partials):
+    """Chunk c of `pair_pass` (the same arithmetic whatever runs the chunks)."""
     npairs = pairs.i.shape[0]
     pi = pairs.i
     pj = pairs.j
     hist = pairs.hist
-    pf = pairs.force
-    ptq = pairs.torque
-    pvir = pairs.virial
-    pfn = pairs.fn
+    pc = pairs.const
+    out = pairs.out
     pos = grains.pos
     vel = grains.vel
     om = grains.omega
     rad = grains.radius
-    mass = grains.mass
     half = 0.5 * settings.dt
     width = settings.width
+    half_width = 0.5 * width
     periodic = settings.periodic
     sync = law.synchronized
+    a = (c * npairs) // NCHUNK
+    b = ((c + 1) * npairs) // NCHUNK
+    s_pd = 0.0
+    s_pt = 0.0
+    s_et = 0.0
+    s_en = 0.0
+    ovmax = 0.0
+    ovarg = -1
+    for p in range(a, b):
+        i = pi[p]
+        j = pj[p]
+        dx = pos[i, 0] - pos[j, 0]
+        dy = pos[i, 1] - pos[j, 1]
+        if periodic:
+            # the minimum image; a listed pair is never near half a period apart (the
+            # width spans >= 3 cells), so this is np.rint(dx / width) exactly
+            if dx > half_width:
+                dx -= width
+            elif dx < -half_width:
+                dx += width
+        d2 = dx * dx + dy * dy
+        rs = pc[p, 0]
+        if d2 >= rs * rs:
+            hist[p] = 0.0
+            for k in range(PAIR_OUT):
+                out[p, k] = 0.0
+            continue
+        d = math.sqrt(d2)
+        nx = dx / d
+        ny = dy / d
+        delta = rs - d
+        vrx = vel[i, 0] - vel[j, 0]
+        vry = vel[i, 1] - vel[j, 1]
+        ri = rad[i]
+        rj = rad[j]
+        wsum = ri * om[i] + rj * om[j]
+        hx = nx
+        hy = ny
+        if sync:
+            hdx = dx - vrx * half
+            hdy = dy - vry * half
+            hn = math.sqrt(hdx * hdx + hdy * hdy)
+            if hn > 0.0:
+                hx = hdx / hn
+                hy = hdy / hn
+        fn, ft, s, en, et, pd, pt = _contact(nx, ny, hx, hy, delta, vrx, vry, wsum,
+                                             pc[p, 1], pc[p, 2], hist[p], law, update)
+        hist[p] = s
+        out[p, 0] = fn * nx - ft * ny
+        out[p, 1] = fn * ny + ft * nx
+        out[p, 2] = -ri * ft
+        out[p, 3] = -rj * ft
+        out[p, 4] = (ri - 0.5 * delta) * fn
+        out[p, 5] = (rj - 0.5 * delta) * fn
+        out[p, 6] = fn
+        ov = delta / pc[p, 3]
+        if ov > ovmax:
+            ovmax = ov
+            ovarg = p
+        s_pd += pd
+        s_pt += pt
+        s_et += et
+        s_en += en
+    partials[c].damping_power = s_pd
+    partials[c].tangential_power = s_pt
+    partials[c].elastic_tangential = s_et
+    partials[c].elastic_normal = s_en
+    partials[c].overlap = ovmax
+    partials[c].overlap_arg = ovarg
+
+
+@njit(parallel=True, cache=True, error_model='numpy')
+def pair_pass(grains, pairs, law, settings, update, partials):
+    """Forces of all grain-grain pairs into their own slots (a row of `pairs.out`); chunk
+    partials. The pair's constants (radius sum, R*, m_eff, smaller radius) come from the
+    rebuild (`pairs.const`): the same expressions, computed once per build."""
     for c in prange(NCHUNK):
-        a = (c * npairs) // NCHUNK
-        b = ((c + 1) * npairs) // NCHUNK
-        s_pd = 0.0
-        s_pt = 0.0
-        s_et = 0.0
-        s_en = 0.0
-        ovmax = 0.0
-        ovarg = -1
-        for p in range(a, b):
-            i = pi[p]
-            j = pj[p]
-            dx = pos[i, 0] - pos[j, 0]
-            dy = pos[i, 1] - pos[j, 1]
-            if periodic:
-                dx -= width * np.rint(dx / width)
-            d2 = dx * dx + dy * dy
-            rs = rad[i] + rad[j]
-            if d2 >= rs * rs:
-                hist[p] = 0.0
-                pf[p, 0] = 0.0
-                pf[p, 1] = 0.0
-                ptq[p, 0] = 0.0
-                ptq[p, 1] = 0.0
-                pvir[p, 0] = 0.0
-                pvir[p, 1] = 0.0
-                pfn[p] = 0.0
-                continue
-            d = math.sqrt(d2)
-            nx = dx / d
-            ny = dy / d
-            delta = rs - d
-            vrx = vel[i, 0] - vel[j, 0]
-            vry = vel[i, 1] - vel[j, 1]
-            wsum = rad[i] * om[i] + rad[j] * om[j]
-            hx = nx
-            hy = ny
-            if sync:
-                hdx = dx - vrx * half
-                hdy = dy - vry * half
-                hn = math.sqrt(hdx * hdx + hdy * hdy)
-                if hn > 0.0:
-                    hx = hdx / hn
-                    hy = hdy / hn
-            reff = rad[i] * rad[j] / rs
-            meff = mass[i] * mass[j] / (mass[i] + mass[j])
-            fn, ft, s, en, et, pd, pt = _contact(nx, ny, hx, hy, delta, vrx, vry, wsum,
-                                                 reff, meff, hist[p], law, update)
-            hist[p] = s
-            pf[p, 0] = fn * nx - ft * ny
-            pf[p, 1] = fn * ny + ft * nx
-            ptq[p, 0] = -rad[i] * ft
-            ptq[p, 1] = -rad[j] * ft
-            pvir[p, 0] = (rad[i] - 0.5 * delta) * fn
-            pvir[p, 1] = (rad[j] - 0.5 * delta) * fn
-            pfn[p] = fn
-            ov = delta / min(rad[i], rad[j])
-            if ov > ovmax:
-                ovmax = ov
-                ovarg = p
-            s_pd += pd
-            s_pt += pt
-            s_et += et
-            s_en += en
-        partials[c].damping_power = s_pd
-        partials[c].tangential_power = s_pt
-        partials[c].elastic_tangential = s_et
-        partials[c].elastic_normal = s_en
-        partials[c].overlap = ovmax
-        partials[c].overlap_arg = ovarg
+        _pair_pass_chunk(c, grains, pairs, law, settings, update, partials)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
+def pair_pass_serial(grains, pairs, law, settings, update, partials):
+    """`pair_pass` on the calling thread: the same chunks in chunk order."""
+    for c in range(NCHUNK):
+        _pair_pass_chunk(c, grains, pairs, law, settings, update, partials)
+
+
+@njit(cache=True, error_model='numpy')
+def pair_constants(rad, mass, pi, pj):
+    """Per pair: radius sum, R* = r_i r_j / (r_i + r_j), m_eff and the smaller radius (the
+    expressions the pair pass used per step, so its arithmetic is unchanged)."""
+    npairs = pi.shape[0]
+    pc = np.empty((npairs, PAIR_CONST))
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        rs = rad[i] + rad[j]
+        pc[p, 0] = rs
+        pc[p, 1] = rad[i] * rad[j] / rs
+        pc[p, 2] = mass[i] * mass[j] / (mass[i] + mass[j])
+        pc[p, 3] = min(rad[i], rad[j])
+    return pc
+
+
+@njit(cache=True, error_model='numpy')
 def disk_centre(body):
     """The intruder's disk (geometric) centre (m) from its centre of mass and angle."""
     b = body[0]
@@ -187,7 +217,7 @@ def disk_centre(body):
     return cx, cy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def body_pose(body, dt):
     """Disk and bladder centres at the full and the half step (`BodyPose`)."""
     b = body[0]
@@ -218,9 +248,9 @@ def body_pose(body, dt):
                     vy=b.vy, omega=b.omega, mass=b.mass)
 
 
-@njit(parallel=True, cache=True)
-def body_pass(grains, near, pose, law, settings, update, partials):
-    """Grain-intruder (disk and bladder) contacts of the grains in the near list."""
+@njit(cache=True, error_model='numpy')
+def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
+    """Chunk c of `body_pass` (the same arithmetic whatever runs the chunks)."""
     nnear = near.grain.shape[0]
     grain = near.grain
     hb = near.hist
@@ -255,118 +285,124 @@ def body_pass(grains, near, pose, law, settings, update, partials):
     body_vy = pose.vy
     body_om = pose.omega
     mbody = pose.mass
-    for c in prange(NCHUNK):
-        a = (c * nnear) // NCHUNK
-        b = ((c + 1) * nnear) // NCHUNK
-        s_pd = 0.0
-        s_pt = 0.0
-        s_et = 0.0
-        s_en = 0.0
-        ovmax = 0.0
-        ovarg = -1
-        blov = 0.0
-        for q in range(a, b):
-            k = grain[q]
-            fxs = 0.0
-            fys = 0.0
-            tq = 0.0
-            vir = 0.0
-            bt = 0.0
-            bb = 0.0
-            fnb = 0.0
-            for part in range(2):
-                if part == 0:
-                    ccx = disk_x
-                    ccy = disk_y
-                    chx = disk_half_x
-                    chy = disk_half_y
-                    rr = radius
-                else:
-                    rr = bladder_radius
-                    if rr <= 0.0:
-                        hb[k, 1] = 0.0
-                        continue
-                    ccx = bladder_x
-                    ccy = bladder_y
-                    chx = bladder_half_x
-                    chy = bladder_half_y
-                dx = pos[k, 0] - ccx
-                dy = pos[k, 1] - ccy
-                if periodic:
-                    shift = width * np.rint(dx / width)
-                    dx -= shift
-                else:
-                    shift = 0.0
-                d2 = dx * dx + dy * dy
-                rs = rad[k] + rr
-                if d2 >= rs * rs:
-                    hb[k, part] = 0.0
+    a = (c * nnear) // NCHUNK
+    b = ((c + 1) * nnear) // NCHUNK
+    s_pd = 0.0
+    s_pt = 0.0
+    s_et = 0.0
+    s_en = 0.0
+    ovmax = 0.0
+    ovarg = -1
+    blov = 0.0
+    for q in range(a, b):
+        k = grain[q]
+        fxs = 0.0
+        fys = 0.0
+        tq = 0.0
+        vir = 0.0
+        bt = 0.0
+        bb = 0.0
+        fnb = 0.0
+        for part in range(2):
+            if part == 0:
+                ccx = disk_x
+                ccy = disk_y
+                chx = disk_half_x
+                chy = disk_half_y
+                rr = radius
+            else:
+                rr = bladder_radius
+                if rr <= 0.0:
+                    hb[k, 1] = 0.0
                     continue
-                d = math.sqrt(d2)
-                nx = dx / d
-                ny = dy / d
-                delta = rs - d
-                # body surface point relative to the centre of mass
-                rx = ccx - com_x + rr * nx
-                ry = ccy - com_y + rr * ny
-                vpx = body_vx - body_om * ry
-                vpy = body_vy + body_om * rx
-                vrx = vel[k, 0] - vpx
-                vry = vel[k, 1] - vpy
-                wsum = rad[k] * om[k]
-                hx = nx
-                hy = ny
-                if sync:
-                    hdx = pos[k, 0] - shift - vel[k, 0] * half - chx
-                    hdy = pos[k, 1] - vel[k, 1] * half - chy
-                    hn = math.sqrt(hdx * hdx + hdy * hdy)
-                    if hn > 0.0:
-                        hx = hdx / hn
-                        hy = hdy / hn
-                reff = rad[k] * rr / rs
-                meff = mass[k] * mbody / (mass[k] + mbody)
-                fn, ft, s, en, et, pd, pt = _contact(nx, ny, hx, hy, delta, vrx, vry, wsum,
-                                                     reff, meff, hb[k, part], law, update)
-                hb[k, part] = s
-                fx = fn * nx - ft * ny
-                fy = fn * ny + ft * nx
-                fxs += fx
-                fys += fy
-                tq += -rad[k] * ft
-                vir += (rad[k] - 0.5 * delta) * fn
-                tb = -(rx * fy - ry * fx)
-                bt += tb
-                if part == 1:
-                    bb += tb
-                    fnb += fn
-                # the bladder belongs to the big body: judge the overlap by the grain size
-                ov = delta / rad[k]
-                if ov > ovmax:
-                    ovmax = ov
-                    ovarg = k
-                if part == 1 and ov > blov:
-                    blov = ov
-                s_pd += pd
-                s_pt += pt
-                s_et += et
-                s_en += en
-            nf[q, 0] = fxs
-            nf[q, 1] = fys
-            ntq[q] = tq
-            nvir[q] = vir
-            nbt[q] = bt
-            nbb[q] = bb
-            nfb[q] = fnb
-        partials[c].bladder_overlap = blov
-        partials[c].damping_power = s_pd
-        partials[c].tangential_power = s_pt
-        partials[c].elastic_tangential = s_et
-        partials[c].elastic_normal = s_en
-        partials[c].overlap = ovmax
-        partials[c].overlap_arg = ovarg
+                ccx = bladder_x
+                ccy = bladder_y
+                chx = bladder_half_x
+                chy = bladder_half_y
+            dx = pos[k, 0] - ccx
+            dy = pos[k, 1] - ccy
+            if periodic:
+                shift = width * np.rint(dx / width)
+                dx -= shift
+            else:
+                shift = 0.0
+            d2 = dx * dx + dy * dy
+            rs = rad[k] + rr
+            if d2 >= rs * rs:
+                hb[k, part] = 0.0
+                continue
+            d = math.sqrt(d2)
+            nx = dx / d
+            ny = dy / d
+            delta = rs - d
+            # body surface point relative to the centre of mass
+            rx = ccx - com_x + rr * nx
+            ry = ccy - com_y + rr * ny
+            vpx = body_vx - body_om * ry
+            vpy = body_vy + body_om * rx
+            vrx = vel[k, 0] - vpx
+            vry = vel[k, 1] - vpy
+            wsum = rad[k] * om[k]
+            hx = nx
+            hy = ny
+            if sync:
+                hdx = pos[k, 0] - shift - vel[k, 0] * half - chx
+                hdy = pos[k, 1] - vel[k, 1] * half - chy
+                hn = math.sqrt(hdx * hdx + hdy * hdy)
+                if hn > 0.0:
+                    hx = hdx / hn
+                    hy = hdy / hn
+            reff = rad[k] * rr / rs
+            meff = mass[k] * mbody / (mass[k] + mbody)
+            fn, ft, s, en, et, pd, pt = _contact(nx, ny, hx, hy, delta, vrx, vry, wsum,
+                                                 reff, meff, hb[k, part], law, update)
+            hb[k, part] = s
+            fx = fn * nx - ft * ny
+            fy = fn * ny + ft * nx
+            fxs += fx
+            fys += fy
+            tq += -rad[k] * ft
+            vir += (rad[k] - 0.5 * delta) * fn
+            tb = -(rx * fy - ry * fx)
+            bt += tb
+            if part == 1:
+                bb += tb
+                fnb += fn
+            # the bladder belongs to the big body: judge the overlap by the grain size
+            ov = delta / rad[k]
+            if ov > ovmax:
+                ovmax = ov
+                ovarg = k
+            if part == 1 and ov > blov:
+                blov = ov
+            s_pd += pd
+            s_pt += pt
+            s_et += et
+            s_en += en
+        nf[q, 0] = fxs
+        nf[q, 1] = fys
+        ntq[q] = tq
+        nvir[q] = vir
+        nbt[q] = bt
+        nbb[q] = bb
+        nfb[q] = fnb
+    partials[c].bladder_overlap = blov
+    partials[c].damping_power = s_pd
+    partials[c].tangential_power = s_pt
+    partials[c].elastic_tangential = s_et
+    partials[c].elastic_normal = s_en
+    partials[c].overlap = ovmax
+    partials[c].overlap_arg = ovarg
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
+def body_pass(grains, near, pose, law, settings, update, partials):
+    """Grain-intruder (disk and bladder) contacts of the grains in the near list."""
+    for c in range(NCHUNK):
+        _body_pass_chunk(c, grains, near, pose, law, settings, update, partials)
+
+
+@njit(cache=True, error_model='numpy')
 def body_walls(body, pose, law, settings, update):
     """Intruder disk and bladder against floor and side walls (serial; 6 contacts at most).
 
@@ -434,14 +470,9 @@ def body_walls(body, pose, law, settings, update):
     return fx_sum, fy_sum, tq_sum, pd_sum, pt_sum, et_sum, en_sum, ov_max
 
 
-@njit(parallel=True, cache=True)
-def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
-    """Per grain: sum its pairs (fixed order), intruder, walls, plate friction and gravity;
-    new accelerations; the second half kick (if kick); checks; chunk partials.
-
-    The work of all non-gravity forces on the grain over the step is taken as the trapezoid
-    0.5 (F_n + F_n+1) . v_n+1/2 dt (+ torque), which is what velocity Verlet's kinetic
-    energy change is to O(dt^3): force_prev keeps F_n."""
+@njit(cache=True, error_model='numpy')
+def _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, partials):
+    """Chunk c of `grain_pass` (the same arithmetic whatever runs the chunks)."""
     n = grains.pos.shape[0]
     pos = grains.pos
     vel = grains.vel
@@ -460,10 +491,7 @@ def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
     fprev = grains.force_prev
     inc_start = pairs.inc_start
     inc_pair = pairs.inc
-    pi = pairs.i
-    pf = pairs.force
-    ptq = pairs.torque
-    pvir = pairs.virial
+    out = pairs.out
     near_slot = near.slot
     nf = near.force
     ntq = near.torque
@@ -476,155 +504,174 @@ def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
     plate = settings.plate
     floor = settings.floor_y
     width = settings.width
-    for c in prange(NCHUNK):
-        a = (c * n) // NCHUNK
-        b = ((c + 1) * n) // NCHUNK
-        s_pd = 0.0
-        s_pt = 0.0
-        s_et = 0.0
-        s_en = 0.0
-        s_pp = 0.0
-        s_ep = 0.0
-        ovmax = 0.0
-        ovarg = -1
-        dmax = 0.0
-        bad = -1
-        s_pw = 0.0
-        for i in range(a, b):
-            fx = 0.0
-            fy = 0.0
-            tq = 0.0
-            vir = 0.0
-            for e in range(inc_start[i], inc_start[i + 1]):
-                p = inc_pair[e]
-                if pi[p] == i:
-                    fx += pf[p, 0]
-                    fy += pf[p, 1]
-                    tq += ptq[p, 0]
-                    vir += pvir[p, 0]
-                else:
-                    fx -= pf[p, 0]
-                    fy -= pf[p, 1]
-                    tq += ptq[p, 1]
-                    vir += pvir[p, 1]
-            q = near_slot[i]
-            if q >= 0:
-                fx += nf[q, 0]
-                fy += nf[q, 1]
-                tq += ntq[q]
-                vir += nvir[q]
-            r = rad[i]
-            nwall = 3 if sidewalls else 1
-            for w in range(nwall):
-                if w == 0:
-                    nx = 0.0
-                    ny = 1.0
-                    gap = pos[i, 1] - floor
-                elif w == 1:
-                    nx = 1.0
-                    ny = 0.0
-                    gap = pos[i, 0]
-                else:
-                    nx = -1.0
-                    ny = 0.0
-                    gap = width - pos[i, 0]
-                delta = r - gap
-                if delta <= 0.0:
-                    hw[i, w] = 0.0
-                    continue
-                fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vel[i, 0],
-                                                     vel[i, 1], r * om[i], r, mass[i],
-                                                     hw[i, w], law, update)
-                hw[i, w] = s
-                fx += fn * nx - ft * ny
-                fy += fn * ny + ft * nx
-                tq += -r * ft
-                vir += (r - 0.5 * delta) * fn
-                s_pd += pd
-                s_pt += pt
-                s_et += et
-                s_en += en
-                ov = delta / r
-                if ov > ovmax:
-                    ovmax = ov
-                    ovarg = i
-            # plate friction: a static spring anchored to the glass, capped at c/t * virial
-            if plate > 0.0:
-                vx = vel[i, 0]
-                vy = vel[i, 1]
-                ux = up[i, 0]
-                uy = up[i, 1]
-                if update:
-                    ux += vx * dt
-                    uy += vy * dt
-                fmax = plate * max(vir, 0.0)
-                if fmax <= 0.0:
-                    # not pressed against anything: the grain does not load the plates
-                    ux = 0.0
-                    uy = 0.0
-                k = kp[i]
-                cd = cpl[i]
-                px = -(k * ux + cd * vx)
-                py = -(k * uy + cd * vy)
-                pm2 = px * px + py * py
-                if pm2 > fmax * fmax:          # squared compare: no sqrt while sticking
-                    if ux != 0.0 or uy != 0.0:
-                        ratio = fmax / math.sqrt(pm2)
-                        ux = ratio * (ux + cd * vx / k) - cd * vx / k
-                        uy = ratio * (uy + cd * vy / k) - cd * vy / k
-                        px *= ratio
-                        py *= ratio
-                    else:
-                        px = 0.0
-                        py = 0.0
-                up[i, 0] = ux
-                up[i, 1] = uy
-                fx += px
-                fy += py
-                s_pp += px * vx + py * vy
-                s_ep += 0.5 * k * (ux * ux + uy * uy)
+    a = (c * n) // NCHUNK
+    b = ((c + 1) * n) // NCHUNK
+    s_pd = 0.0
+    s_pt = 0.0
+    s_et = 0.0
+    s_en = 0.0
+    s_pp = 0.0
+    s_ep = 0.0
+    ovmax = 0.0
+    ovarg = -1
+    dmax = 0.0
+    bad = -1
+    s_pw = 0.0
+    for i in range(a, b):
+        fx = 0.0
+        fy = 0.0
+        tq = 0.0
+        vir = 0.0
+        for e in range(inc_start[i], inc_start[i + 1]):
+            code = inc_pair[e]
+            p = code >> 1
+            if code & 1 == 0:           # i is the pair's first grain
+                fx += out[p, 0]
+                fy += out[p, 1]
+                tq += out[p, 2]
+                vir += out[p, 4]
+            else:
+                fx -= out[p, 0]
+                fy -= out[p, 1]
+                tq += out[p, 3]
+                vir += out[p, 5]
+        q = near_slot[i]
+        if q >= 0:
+            fx += nf[q, 0]
+            fy += nf[q, 1]
+            tq += ntq[q]
+            vir += nvir[q]
+        r = rad[i]
+        nwall = 3 if sidewalls else 1
+        for w in range(nwall):
+            if w == 0:
+                nx = 0.0
+                ny = 1.0
+                gap = pos[i, 1] - floor
+            elif w == 1:
+                nx = 1.0
+                ny = 0.0
+                gap = pos[i, 0]
+            else:
+                nx = -1.0
+                ny = 0.0
+                gap = width - pos[i, 0]
+            delta = r - gap
+            if delta <= 0.0:
+                hw[i, w] = 0.0
+                continue
+            fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vel[i, 0],
+                                                 vel[i, 1], r * om[i], r, mass[i],
+                                                 hw[i, w], law, update)
+            hw[i, w] = s
+            fx += fn * nx - ft * ny
+            fy += fn * ny + ft * nx
+            tq += -r * ft
+            vir += (r - 0.5 * delta) * fn
+            s_pd += pd
+            s_pt += pt
+            s_et += et
+            s_en += en
+            ov = delta / r
+            if ov > ovmax:
+                ovmax = ov
+                ovarg = i
+        # plate friction: a static spring anchored to the glass, capped at c/t * virial
+        if plate > 0.0:
+            vx = vel[i, 0]
+            vy = vel[i, 1]
+            ux = up[i, 0]
+            uy = up[i, 1]
             if update:
-                s_pw += 0.5 * ((fprev[i, 0] + fx) * vel[i, 0] + (fprev[i, 1] + fy) * vel[i, 1]
-                               + (fprev[i, 2] + tq) * om[i])
-            fprev[i, 0] = fx
-            fprev[i, 1] = fy
-            fprev[i, 2] = tq
-            ax = fx * inv_m[i] + gx
-            ay = fy * inv_m[i] + gy
-            al = tq * inv_i[i]
-            acc[i, 0] = ax
-            acc[i, 1] = ay
-            alpha[i] = al
-            if kick:
-                vel[i, 0] += half * ax
-                vel[i, 1] += half * ay
-                om[i] += half * al
-            # predicted displacement since the last build after the next drift
-            ddx = disp[i, 0] + (vel[i, 0] + half * ax) * dt
-            ddy = disp[i, 1] + (vel[i, 1] + half * ay) * dt
-            dd = ddx * ddx + ddy * ddy
-            if dd > dmax:
-                dmax = dd
-            if bad < 0:
-                tot = pos[i, 0] + pos[i, 1] + vel[i, 0] + vel[i, 1] + ax + ay + om[i] + al
-                if not math.isfinite(tot):
-                    bad = i
-        partials[c].damping_power = s_pd
-        partials[c].tangential_power = s_pt
-        partials[c].elastic_tangential = s_et
-        partials[c].elastic_normal = s_en
-        partials[c].overlap = ovmax
-        partials[c].overlap_arg = ovarg
-        partials[c].plate_power = s_pp
-        partials[c].elastic_plate = s_ep
-        partials[c].disp = math.sqrt(dmax)
-        partials[c].bad = bad
-        partials[c].contact_power = s_pw
+                ux += vx * dt
+                uy += vy * dt
+            fmax = plate * max(vir, 0.0)
+            if fmax <= 0.0:
+                # not pressed against anything: the grain does not load the plates
+                ux = 0.0
+                uy = 0.0
+            k = kp[i]
+            cd = cpl[i]
+            px = -(k * ux + cd * vx)
+            py = -(k * uy + cd * vy)
+            pm2 = px * px + py * py
+            if pm2 > fmax * fmax:          # squared compare: no sqrt while sticking
+                if ux != 0.0 or uy != 0.0:
+                    ratio = fmax / math.sqrt(pm2)
+                    ux = ratio * (ux + cd * vx / k) - cd * vx / k
+                    uy = ratio * (uy + cd * vy / k) - cd * vy / k
+                    px *= ratio
+                    py *= ratio
+                else:
+                    px = 0.0
+                    py = 0.0
+            up[i, 0] = ux
+            up[i, 1] = uy
+            fx += px
+            fy += py
+            s_pp += px * vx + py * vy
+            s_ep += 0.5 * k * (ux * ux + uy * uy)
+        if update:
+            s_pw += 0.5 * ((fprev[i, 0] + fx) * vel[i, 0] + (fprev[i, 1] + fy) * vel[i, 1]
+                           + (fprev[i, 2] + tq) * om[i])
+        fprev[i, 0] = fx
+        fprev[i, 1] = fy
+        fprev[i, 2] = tq
+        ax = fx * inv_m[i] + gx
+        ay = fy * inv_m[i] + gy
+        al = tq * inv_i[i]
+        acc[i, 0] = ax
+        acc[i, 1] = ay
+        alpha[i] = al
+        if kick:
+            vel[i, 0] += half * ax
+            vel[i, 1] += half * ay
+            om[i] += half * al
+        # predicted displacement since the last build after the next drift
+        ddx = disp[i, 0] + (vel[i, 0] + half * ax) * dt
+        ddy = disp[i, 1] + (vel[i, 1] + half * ay) * dt
+        dd = ddx * ddx + ddy * ddy
+        if dd > dmax:
+            dmax = dd
+        if bad < 0:
+            tot = pos[i, 0] + pos[i, 1] + vel[i, 0] + vel[i, 1] + ax + ay + om[i] + al
+            if not math.isfinite(tot):
+                bad = i
+    partials[c].damping_power = s_pd
+    partials[c].tangential_power = s_pt
+    partials[c].elastic_tangential = s_et
+    partials[c].elastic_normal = s_en
+    partials[c].overlap = ovmax
+    partials[c].overlap_arg = ovarg
+    partials[c].plate_power = s_pp
+    partials[c].elastic_plate = s_ep
+    partials[c].disp = math.sqrt(dmax)
+    partials[c].bad = bad
+    partials[c].contact_power = s_pw
 
 
-@njit(parallel=True, cache=True)
-def drift_pass(grains, settings, partials):
-    """First half kick and drift; periodic wrap; the largest single-step displacement."""
+@njit(parallel=True, cache=True, error_model='numpy')
+def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
+    """Per grain: sum its pairs (fixed order), intruder, walls, plate friction and gravity;
+    new accelerations; the second half kick (if kick); checks; chunk partials.
+
+    The work of all non-gravity forces on the grain over the step is taken as the trapezoid
+    0.5 (F_n + F_n+1) . v_n+1/2 dt (+ torque), which is what velocity Verlet's kinetic
+    energy change is to O(dt^3): force_prev keeps F_n."""
+    for c in prange(NCHUNK):
+        _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, partials)
+
+
+@njit(cache=True, error_model='numpy')
+def grain_pass_serial(grains, pairs, near, law, settings, update, kick, partials):
+    """`grain_pass` on the calling thread: the same chunks in chunk order."""
+    for c in range(NCHUNK):
+        _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, partials)
+
+
+@njit(cache=True, error_model='numpy')
+def _drift_pass_chunk(c, grains, settings, partials):
+    """Chunk c of `drift_pass` (the same arithmetic whatever runs the chunks)."""
     n = grains.pos.shape[0]
     pos = grains.pos
     vel = grains.vel
@@ -636,38 +683,51 @@ def drift_pass(grains, settings, partials):
     half = 0.5 * dt
     width = settings.width
     periodic = settings.periodic
+    a = (c * n) // NCHUNK
+    b = ((c + 1) * n) // NCHUNK
+    smax = 0.0
+    arg = -1
+    for i in range(a, b):
+        vx = vel[i, 0] + half * acc[i, 0]
+        vy = vel[i, 1] + half * acc[i, 1]
+        vel[i, 0] = vx
+        vel[i, 1] = vy
+        om[i] += half * alpha[i]
+        sx = vx * dt
+        sy = vy * dt
+        x = pos[i, 0] + sx
+        if periodic:
+            if x < 0.0:
+                x += width
+            elif x >= width:
+                x -= width
+        pos[i, 0] = x
+        pos[i, 1] += sy
+        disp[i, 0] += sx
+        disp[i, 1] += sy
+        st = sx * sx + sy * sy
+        if st > smax:
+            smax = st
+            arg = i
+    partials[c].disp = math.sqrt(smax)
+    partials[c].bad = arg
+
+
+@njit(parallel=True, cache=True, error_model='numpy')
+def drift_pass(grains, settings, partials):
+    """First half kick and drift; periodic wrap; the largest single-step displacement."""
     for c in prange(NCHUNK):
-        a = (c * n) // NCHUNK
-        b = ((c + 1) * n) // NCHUNK
-        smax = 0.0
-        arg = -1
-        for i in range(a, b):
-            vx = vel[i, 0] + half * acc[i, 0]
-            vy = vel[i, 1] + half * acc[i, 1]
-            vel[i, 0] = vx
-            vel[i, 1] = vy
-            om[i] += half * alpha[i]
-            sx = vx * dt
-            sy = vy * dt
-            x = pos[i, 0] + sx
-            if periodic:
-                if x < 0.0:
-                    x += width
-                elif x >= width:
-                    x -= width
-            pos[i, 0] = x
-            pos[i, 1] += sy
-            disp[i, 0] += sx
-            disp[i, 1] += sy
-            st = sx * sx + sy * sy
-            if st > smax:
-                smax = st
-                arg = i
-        partials[c].disp = math.sqrt(smax)
-        partials[c].bad = arg
+        _drift_pass_chunk(c, grains, settings, partials)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
+def drift_pass_serial(grains, settings, partials):
+    """`drift_pass` on the calling thread: the same chunks in chunk order."""
+    for c in range(NCHUNK):
+        _drift_pass_chunk(c, grains, settings, partials)
+
+
+@njit(cache=True, error_model='numpy')
 def grain_energy(grains, gx, gy):
     """(kinetic, gravitational) energy of the grains (J), serial fixed order."""
     pos = grains.pos
@@ -684,7 +744,7 @@ def grain_energy(grains, gx, gy):
     return ek, eg
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def body_energy(body, gx, gy):
     """(kinetic, gravitational) energy of the intruder (J)."""
     b = body[0]
@@ -696,14 +756,22 @@ def body_energy(body, gx, gy):
     return ek, eg
 
 
-@njit(cache=True)
-def compute_forces(grains, pairs, near, body, law, settings, update, kick, partials):
+@njit(cache=True, error_model='numpy')
+def compute_forces(grains, pairs, near, body, law, settings, update, kick, partials,
+                   parallel):
     """All forces at the current positions (velocities = half step when update), the body's
-    contact force/torque, the grains' second half kick (if kick); returns `Reduced`."""
+    contact force/torque, the grains' second half kick (if kick); returns `Reduced`.
+
+    parallel: the pair and grain passes run their chunks on numba's threads (else on the
+    calling thread, without a parallel region: faster on one thread). The intruder's few
+    contacts always run on the calling thread. The result is the same either way."""
     pair_part = partials.pairs
     body_part = partials.body
     grain_part = partials.grains
-    pair_pass(grains, pairs, law, settings, update, pair_part)
+    if parallel:
+        pair_pass(grains, pairs, law, settings, update, pair_part)
+    else:
+        pair_pass_serial(grains, pairs, law, settings, update, pair_part)
     b = body[0]
     present = b.present != 0.0
     if present:
@@ -733,7 +801,10 @@ def compute_forces(grains, pairs, near, body, law, settings, update, kick, parti
         bw_et = 0.0
         bw_en = 0.0
         bw_ov = 0.0
-    grain_pass(grains, pairs, near, law, settings, update, kick, grain_part)
+    if parallel:
+        grain_pass(grains, pairs, near, law, settings, update, kick, grain_part)
+    else:
+        grain_pass_serial(grains, pairs, near, law, settings, update, kick, grain_part)
     # fixed-order reductions
     pi = pairs.i
     pj = pairs.j
@@ -832,7 +903,7 @@ def compute_forces(grains, pairs, near, body, law, settings, update, kick, parti
                    contact_power=pw)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def total_energy(grains, body, tally, settings):
     """Total energy incl. dissipation tallies minus input work (J), its scale (J), and the
     kinetic, gravitational and elastic parts (J)."""
@@ -846,10 +917,12 @@ def total_energy(grains, body, tally, settings):
     return tot, scale, ek + bk, eg + bgr, eel
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, settings,
-              partials, samples):
+              partials, samples, parallel):
     """Advance up to n_steps with the synchronized velocity Verlet scheme.
+
+    parallel: the grain passes run on numba's threads (see `compute_forces`).
 
     Returns (status, steps_done, samples_written, who_i, who_j, value): the grain (or -2
     the intruder) and partner behind a guard and the value that tripped it. Stops early
@@ -866,7 +939,10 @@ def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, sett
     nsamp = 0
     for k in range(n_steps):
         # ---- first half kick + drift
-        drift_pass(grains, settings, drift_part)
+        if parallel:
+            drift_pass(grains, settings, drift_part)
+        else:
+            drift_pass_serial(grains, settings, drift_part)
         smax = 0.0
         sarg = -1
         for c in range(NCHUNK):
@@ -915,7 +991,8 @@ def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, sett
         et_old = t.elastic_tangential
         ep_old = t.elastic_plate
         en_old = t.elastic_normal
-        red = compute_forces(grains, pairs, near, body, law, settings, True, True, partials)
+        red = compute_forces(grains, pairs, near, body, law, settings, True, True, partials,
+                             parallel)
         # body work rates use the half-step body velocity; add them before the kick
         if present and b.frozen == 0.0:
             b.vx += half * b.ax
@@ -1005,7 +1082,7 @@ def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, sett
 
 # ------------------------------------------------------------------ neighbour lists
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _cell_of(x, y, x0, y0, cw, ch, ncx, ncy):
     cx = int((x - x0) / cw)
     cy = int((y - y0) / ch)
@@ -1020,7 +1097,7 @@ def _cell_of(x, y, x0, y0, cw, ch, ncx, ncy):
     return cx, cy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def build_cells(pos, cell, width, periodic):
     """Counting sort of the grains into square-ish cells >= cell (m)."""
     n = pos.shape[0]
@@ -1054,7 +1131,7 @@ def build_cells(pos, cell, width, periodic):
     return start, members, cid, ncx, ncy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def build_pairs(pos, rad, skin, cell, width, periodic):
     """All pairs i < j with distance < r_i + r_j + skin, sorted by (i, j); row starts by i.
 
@@ -1135,7 +1212,7 @@ def build_pairs(pos, rad, skin, cell, width, periodic):
     return pi, pj, cnt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def carry_history(old_start, old_pj, old_hist, new_pi, new_pj, new_hist):
     """Copy the tangential history of pairs present in both lists (keyed by (i, j))."""
     for p in range(new_pi.shape[0]):
@@ -1150,9 +1227,11 @@ def carry_history(old_start, old_pj, old_hist, new_pi, new_pj, new_hist):
         new_hist[p] = h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def build_incidence(n, pi, pj):
-    """For each grain the pairs it belongs to, ascending pair index (CSR)."""
+    """For each grain the pairs it belongs to, ascending pair index (CSR); each entry is
+    2 p + side (side 0: the grain is the pair's first, 1: its second), so the grain pass
+    needs no look-up of pairs.i."""
     npairs = pi.shape[0]
     start = np.zeros(n + 1, np.int64)
     for p in range(npairs):
@@ -1163,14 +1242,14 @@ def build_incidence(n, pi, pj):
     fill = start[:-1].copy()
     inc = np.empty(2 * npairs, np.int64)
     for p in range(npairs):
-        inc[fill[pi[p]]] = p
+        inc[fill[pi[p]]] = 2 * p
         fill[pi[p]] += 1
-        inc[fill[pj[p]]] = p
+        inc[fill[pj[p]]] = 2 * p + 1
         fill[pj[p]] += 1
     return start, inc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def build_near(pos, rad, cx, cy, ball, skin, width, periodic):
     """Grains within ball + r_i + skin of the disk centre (ascending index) and their slot."""
     n = pos.shape[0]

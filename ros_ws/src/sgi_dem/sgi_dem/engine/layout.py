@@ -33,6 +33,8 @@ from typing import NamedTuple
 import numpy as np
 
 NCHUNK = 64  # reduction chunks: fixed, independent of the thread count
+PAIR_CONST = 4  # columns of Pairs.const
+PAIR_OUT = 8  # columns of Pairs.out (64 bytes: one cache line per pair)
 
 
 class ContactLaw(NamedTuple):
@@ -119,9 +121,12 @@ class Pairs(NamedTuple):
 
     i, j (P,) grain indices; hist (P,) m tangential history; row_start (N+1,) CSR start of
     grain i's pairs (i is the first grain); inc_start (N+1,) and inc (2P,) for each grain the
-    pairs it belongs to, ascending pair index (the fixed summation order); force (P,2) N on
-    grain i (-force on j); torque (P,2) N m on i and on j; virial (P,2) N m, the normal force
-    times the lever of i and of j (the plate friction's load); fn (P,) N normal force.
+    pairs it belongs to, ascending pair index (the fixed summation order), as 2 p + side
+    (side 0: the grain is i, 1: it is j); const (P, PAIR_CONST), set at each build: radius sum
+    r_i + r_j (m), R* (m), m_eff (kg), the smaller radius (m); out (P, PAIR_OUT), written by
+    the pair pass, one row per pair so that a grain reads one cache line per contact: force
+    x, y (N) on grain i (-force on j), torque on i and on j (N m), virial of i and of j (N m,
+    the normal force times the lever: the plate friction's load), normal force (N), spare.
     """
 
     i: np.ndarray
@@ -130,10 +135,8 @@ class Pairs(NamedTuple):
     row_start: np.ndarray
     inc_start: np.ndarray
     inc: np.ndarray
-    force: np.ndarray
-    torque: np.ndarray
-    virial: np.ndarray
-    fn: np.ndarray
+    const: np.ndarray
+    out: np.ndarray
 
 
 class NearBody(NamedTuple):
