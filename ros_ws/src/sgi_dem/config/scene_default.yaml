@@ -31,4 +31,5 @@ scene:
   bladder: {angle_deg: 225.0, radius_initial_m: 0.0001, radius_max_m: 0.007, volume_rate_m3_s: 1.43676e-05,
     after_pump: hold, deflate_rate_m3_s: 1.43676e-05, max_dr_per_update_m: 2.0e-05}
   pour: {n_batches: 4, drop_gap_m: 0.01, lattice_gap_m: 0.0004, overfill: 1.06, batch_settle_max_s: 0.6,
-    relax_max_s: 1.0, ke_threshold: 0.0001, check_every_s: 0.01, plate_friction: 0.25}
+    relax_max_s: 1.0, ke_threshold: 0.0001, batch_ke_threshold: 0.01, check_every_s: 0.01,
+    plate_friction: 0.25}

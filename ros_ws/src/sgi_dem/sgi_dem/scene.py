@@ -168,6 +168,12 @@ class PourConfig:
     # Relaxed when the mean kinetic energy per grain is below this fraction of m g r
     # (with the mean grain mass and radius).
     ke_threshold: float = 1e-4
+    # A batch counts as settled (and the next one is dropped, or the bed is levelled) at
+    # this fraction: the slow 1e-2 -> 1e-4 tail of each batch (0.15-0.3 s of 0.4-0.55 s) is
+    # undone by the next batch's impact anyway, and the relaxation from rest after the
+    # levelling brings the bed below ke_threshold (docs/SIMULATION.md shows the check:
+    # packing fraction, grains, surface and trial results within the bed-to-bed spread).
+    batch_ke_threshold: float = 1e-2
     check_every_s: float = 0.01
     # c_plate while pouring and relaxing: fixed, so a bed does not depend on the trial's
     # (calibrated) plate friction and one set of beds serves every value.
@@ -183,6 +189,7 @@ class PourConfig:
         _check_range('pour.batch_settle_max_s', self.batch_settle_max_s, 0.0, 60.0, True)
         _check_range('pour.relax_max_s', self.relax_max_s, 0.0, 60.0, True)
         _check_range('pour.ke_threshold', self.ke_threshold, 0.0, 1.0, True)
+        _check_range('pour.batch_ke_threshold', self.batch_ke_threshold, 0.0, 1.0, True)
         _check_range('pour.check_every_s', self.check_every_s, 1e-5, 1.0)
 
 
