@@ -61,6 +61,12 @@ def _stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def _percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     if not ordered:
@@ -87,12 +93,24 @@ def hop_times(sim_rows: list[tuple], probe_imu: dict[int, float], probe_ack: dic
     return hops
 
 
-def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> dict:
+def round_trips(sim_rows: list[tuple], release_ns: int) -> list[float]:
+    """Seconds from each hanging sample's publication to the next one's (sim's own log)."""
+    return [following[1] - row[1] for row, following in zip(sim_rows, sim_rows[1:],
+                                                              strict=False)
+            if row[0] < release_ns]
+
+
+def run_case(label: str, sim_params: dict, release_s: float, end_s: float,
+             probe: bool = True) -> dict:
+    """One sim_node + controller_node run. ``probe``: also follow imu/data_raw and the acks
+    from this process (the per-hop split; a third DDS reader of each message on the same two
+    cores, so the round trip is measured without it too)."""
     import rclpy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu
+    from sgi_common.records import LockstepAck
     from sgi_common.ros.qos import QosKind, profile
-    from std_msgs.msg import Header
+    from std_msgs.msg import String
 
     rclpy.init()
     node = rclpy.create_node('bench_sim_node')
@@ -108,19 +126,26 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
         with lock:
             marks.setdefault('first', now)
             marks.setdefault('first_t', t)
-            if t >= release_s:
-                marks.setdefault('release', now)
+            if 'first_cpu' not in marks and procs:
+                marks['first_cpu'] = [_cpu_s(proc.pid) for proc in procs]
+            if t >= release_s and 'release' not in marks:
+                marks['release'] = now
+                marks['release_t'] = t
+                marks['release_cpu'] = [_cpu_s(proc.pid) for proc in procs]
             if t >= end_s:
                 marks.setdefault('end', now)
 
     sensor = profile(QosKind.STREAM)
     node.create_subscription(Clock, '/clock', on_clock, 100)
-    node.create_subscription(
-        Imu, 'imu/data_raw',
-        lambda msg: probe_imu.setdefault(_stamp_ns(msg.header.stamp), time.monotonic()), sensor)
-    node.create_subscription(
-        Header, 'controller/ack',
-        lambda msg: probe_ack.setdefault(_stamp_ns(msg.stamp), time.monotonic()), 100)
+    if probe:
+        node.create_subscription(
+            Imu, 'imu/data_raw',
+            lambda msg: probe_imu.setdefault(_stamp_ns(msg.header.stamp), time.monotonic()),
+            sensor)
+        node.create_subscription(
+            String, 'controller/ack',
+            lambda msg: probe_ack.setdefault(LockstepAck.from_json(msg.data).stamp_ns,
+                                             time.monotonic()), 100)
     hop_file = tempfile.NamedTemporaryFile(suffix='.hops', delete=False)  # noqa: SIM115
     hop_file.close()
     log = tempfile.TemporaryFile()  # noqa: SIM115 - closed below; shown if a process dies
@@ -160,14 +185,19 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float) -> di
             for stamp, published, acked, turn in
             (line.split() for line in Path(hop_file.name).read_text().splitlines())]
     os.unlink(hop_file.name)
-    hang_sim = release_s - marks['first_t']
+    hang_sim = marks['release_t'] - marks['first_t']
+    rate_hz = 500
     move_sim = end_s - release_s
     return {
         'case': label,
         'hang_wall_per_sim': (marks['release'] - marks['first']) / hang_sim,
+        # CPU ms per hanging sample: controller, sim (the order the processes were started).
+        'cpu_ms_per_sample': [1e3 * (b - a) / (hang_sim * rate_hz) for a, b in
+                              zip(marks['first_cpu'], marks['release_cpu'], strict=True)],
         'move_wall_per_sim': (marks['end'] - marks['release']) / move_sim,
         'move_sim_s': move_sim,
         'hops': hop_times(rows, probe_imu, probe_ack, round(release_s * 1e9)),
+        'round_trips': round_trips(rows, round(release_s * 1e9)),
         'load': (load_before, os.getloadavg()[0]),
     }
 
@@ -183,19 +213,29 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
     release_s = 1.0 + ns.hang_s
-    rows = [run_case('scripted, 500 Hz', {'plant': 'scripted', 'physics_duration_s': 0.6},
-                     release_s, release_s + 0.6)]
+    scripted = ('scripted, 500 Hz', {'plant': 'scripted', 'physics_duration_s': 0.6},
+                release_s, release_s + 0.6)
+    cases = [scripted]
     if not ns.scripted_only:
-        rows.append(run_case('DEM small bed (390 grains), 500 Hz',
-                             {'plant': 'dem', 'dem.scene_file': str(SMALL_SCENE),
-                              'physics_duration_s': 0.05}, release_s, release_s + 0.05))
-    lines = ['| plant | wall s per sim s, hanging (lockstep round trip) | wall s per sim s, '
-             'after release | physics simulated | load avg (1 min) before / after |',
-             '|---|---|---|---|---|']
-    for r in rows:
-        lines.append(f"| {r['case']} | {r['hang_wall_per_sim']:.2f} | "
-                     f"{r['move_wall_per_sim']:.2f} | {r['move_sim_s']:.2f} s | "
-                     f"{r['load'][0]:.1f} / {r['load'][1]:.1f} |")
+        cases.append(('DEM small bed (390 grains), 500 Hz',
+                      {'plant': 'dem', 'dem.scene_file': str(SMALL_SCENE),
+                       'physics_duration_s': 0.05}, release_s, release_s + 0.05))
+    plain = [run_case(*case, probe=False) for case in cases]
+    rows = [run_case(*case, probe=True) for case in cases]
+    lines = ['| plant | round trip p50 / p90 / p99 / max ms (hanging) | CPU ms per sample: '
+             'controller / sim_node | wall s per sim s, hanging '
+             '| wall s per sim s, after release | physics simulated | '
+             'load avg (1 min) before / after |',
+             '|---|---|---|---|---|---|---|']
+    for r in plain:
+        trips = r['round_trips']
+        lines.append(f"| {r['case']} | " + ' / '.join(
+            f'{1e3 * _percentile(trips, q):.2f}' for q in (0.5, 0.9, 0.99)) +
+            f' / {1e3 * max(trips):.2f} (n={len(trips)}) | '
+            + ' / '.join(f'{v:.2f}' for v in r['cpu_ms_per_sample']) +
+            f" | {r['hang_wall_per_sim']:.2f} | "
+            f"{r['move_wall_per_sim']:.2f} | {r['move_sim_s']:.2f} s | "
+            f"{r['load'][0]:.1f} / {r['load'][1]:.1f} |")
     hop_lines = ['| plant | hop | samples | p50 ms | p90 ms | p99 ms |',
                  '|---|---|---|---|---|---|']
     for r in rows:
@@ -206,10 +246,15 @@ def main(argv: list[str] | None = None) -> int:
                 f'{1e3 * _percentile(values, 0.5):.2f} | {1e3 * _percentile(values, 0.9):.2f} | '
                 f'{1e3 * _percentile(values, 0.99):.2f} |')
     text = ('sim_node in lockstep with the real controller_node (one ack per IMU sample, '
-            'separate processes, 2 cores shared). Hanging: the plant is idle, the cost is '
-            'the per-sample publish/ack round trip. After release: plant + round trip.\n\n'
+            'separate processes, 2 cores shared; the sim takes acks and pump commands on its '
+            'worker thread, decision 010). Hanging: the plant is idle, the cost is the '
+            'per-sample round trip (sample k published -> sample k + 1 published, from '
+            "sim_node's own log, nothing else listening). After release: plant + round "
+            'trip.\n\n'
             + '\n'.join(lines) + '\n\n'
-            'Where one round trip goes while hanging (bench/bench_sim_node.py docstring: '
+            'Where one round trip goes while hanging (a second run, with this process also '
+            'subscribed to imu/data_raw and the acks as a probe: a third reader on the same '
+            'two cores, so these round trips are longer; bench/bench_sim_node.py docstring: '
             'each hop, measured with time.monotonic across the three processes):\n\n'
             + '\n'.join(hop_lines) + '\n')
     print(text)

@@ -380,15 +380,16 @@ def test_mode_on_max_inflation_counts_on_the_imu_timeline_when_the_clock_lags(
     taken from the trailing clock: max inflation is then checked against the IMU stamps and
     fired ~1 s (sim) after the arm in a graph trial, before the release."""
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Header
+    from sgi_common.records import LockstepAck
+    from std_msgs.msg import String
 
     start_controller(launcher, mode='on', max_inflation_s=2.0, imu_silence_timeout_s=10.0,
                      use_sim_time=True)
     harness = ControllerHarness(ros_node)
     acks: list[int] = []
     ros_node.node.create_subscription(
-        Header, 'controller/ack',
-        lambda m: harness._append(acks, m.stamp.sec * 1_000_000_000 + m.stamp.nanosec), 100)
+        String, 'controller/ack',
+        lambda m: harness._append(acks, LockstepAck.from_json(m.data).stamp_ns), 100)
     clock_pub = ros_node.node.create_publisher(Clock, '/clock', 10)
     harness.wait_connected()
     assert wait_until(lambda: clock_pub.get_subscription_count() >= 1, 10)

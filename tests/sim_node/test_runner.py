@@ -294,3 +294,33 @@ def test_run_until_stopped_in_a_thread():
     runner.wake()
     worker.join(5.0)
     assert not worker.is_alive() and len(out.of('clock')) == runner.counts['samples']
+
+
+def test_an_ack_that_overtakes_its_command_holds_the_next_sample_until_the_command():
+    runner, _, _, _ = make_runner()
+    runner.step()
+    stamp = runner.now_ns
+    runner.ack(stamp, pump_commands=1)
+    assert not runner.step() and runner.now_ns == stamp
+    runner.pump(1.0)
+    assert runner.step() and runner.counts['pump_commands'] == 1
+
+
+def test_an_external_waiter_is_called_outside_the_lock_and_woken_by_posts():
+    """The node's waiter takes acks on the worker thread: the runner calls it without its lock
+    (the waiter delivers into the runner), and a post from another thread wakes it."""
+    woken = []
+    calls = []
+
+    def waiter(timeout_s: float) -> None:
+        calls.append(timeout_s)
+        runner.ack(runner.now_ns)  # would deadlock if the lock were held
+
+    runner, _, _, _ = make_runner()
+    runner._waiter, runner._wake_hook = waiter, lambda: woken.append(True)
+    assert runner.step()
+    assert not runner.step(block=True) and calls == [TURN_POLL_S]
+    assert runner.step()
+    woken.clear()
+    runner.autonomous(True, 70.0, 1.0, True)
+    assert woken

@@ -285,3 +285,26 @@ def test_interfaces_doc_lists_every_parameter_with_its_default():
         rows = [line for line in section.splitlines() if line.startswith(f'| `{name}` |')]
         assert len(rows) == 1, name
         assert spec.description in rows[0], name
+
+
+def test_lockstep_gate_waits_for_the_pump_commands_an_ack_counts():
+    gate = LockstepGate(True, timeout_s=1.0)
+    gate.published(5, wall_s=0.0)
+    gate.ack(5, pump_commands=2)  # the ack overtook two commands
+    assert not gate.complete and not gate.may_advance(0.5, ack_publishers=1)
+    gate.pump_command()
+    assert not gate.may_advance(0.5, ack_publishers=1)
+    gate.pump_command()
+    assert gate.complete and gate.may_advance(0.5, ack_publishers=1)
+    # A command that never comes: the timeout advances anyway, counted both ways.
+    gate.published(6, wall_s=1.0)
+    gate.ack(6, pump_commands=3)
+    assert not gate.may_advance(1.5, ack_publishers=1)
+    assert gate.may_advance(2.0, ack_publishers=1)
+    assert gate.acks_missed == 1 and gate.commands_missing == 1
+    # A second publisher's commands only make it wait less (the count is a lower bound).
+    gate.published(7, wall_s=3.0)
+    for _ in range(3):
+        gate.pump_command()
+    gate.ack(7, pump_commands=3)
+    assert gate.complete

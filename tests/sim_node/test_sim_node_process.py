@@ -2,12 +2,14 @@
 
 The test process plays the controller of the lockstep handshake: for every imu/data_raw
 sample it (1) publishes pump/command 1.0 at the first |omega_z| >= 70 deg/s and (2) acks the
-sample on controller/ack (std_msgs/Header with the sample's stamp), in that order.
+sample on controller/ack (the JSON LockstepAck: the sample's stamp and the number of pump
+commands sent so far), in that order, or the other way round (``ack_first``).
 """
 
 import math
 from pathlib import Path
 import threading
+import time
 
 from fixtures.processes import wait_until
 import pytest
@@ -37,14 +39,17 @@ def _sim_params(**overrides):
 class ControllerStandIn:
     """Subscribes to the sim's outputs; acks every IMU sample after its pump decision."""
 
-    def __init__(self, node, pump: bool = True, pump_at_ns: int | None = None) -> None:
+    def __init__(self, node, pump: bool = True, pump_at_ns: int | None = None,
+                 ack_first: bool = False) -> None:
         from geometry_msgs.msg import PoseStamped
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu, TimeReference
         from sgi_common.ros.qos import QosKind, profile
-        from std_msgs.msg import Float32, Header
+        from std_msgs.msg import Float32, String
 
-        self._Header, self._Float32 = Header, Float32
+        self._String, self._Float32 = String, Float32
+        self._ack_first = ack_first
+        self._pump_commands = 0
         self.node = node
         self.lock = threading.Lock()
         self.imu = []  # (stamp_ns, gyro xyz, accel xyz)
@@ -58,7 +63,7 @@ class ControllerStandIn:
         sensor = profile(QosKind.STREAM)
         latched = profile(QosKind.LATCHED)
         self._pump_pub = node.create_publisher(Float32, 'pump/command', 10)
-        self._ack_pub = node.create_publisher(Header, 'controller/ack', 100)
+        self._ack_pub = node.create_publisher(String, 'controller/ack', 100)
         self._entities = [
             self._pump_pub, self._ack_pub,
             node.create_subscription(Imu, 'imu/data_raw', self._on_imu, sensor),
@@ -74,10 +79,25 @@ class ControllerStandIn:
             self.imu.append((stamp, (w.x, w.y, w.z), (a.x, a.y, a.z)))
             due = (abs(w.z) >= THRESHOLD_RAD_S if self._pump_at_ns is None
                    else stamp >= self._pump_at_ns)
-            if self._pump and self.pump_sent_at_ns is None and due:
+            command = self._pump and self.pump_sent_at_ns is None and due
+            if command:
                 self.pump_sent_at_ns = stamp
+                self._pump_commands += 1
+            if command and self._ack_first:
+                # The ack overtakes its command by far more than DDS ever reorders them.
+                self._ack(stamp)
+                time.sleep(0.05)
                 self._pump_pub.publish(self._Float32(data=1.0))
-        self._ack_pub.publish(self._Header(stamp=msg.header.stamp))
+                return
+            if command:
+                self._pump_pub.publish(self._Float32(data=1.0))
+            self._ack(stamp)
+
+    def _ack(self, stamp_ns: int) -> None:
+        from sgi_common.records import LockstepAck
+
+        self._ack_pub.publish(self._String(data=LockstepAck(stamp_ns,
+                                                            self._pump_commands).to_json()))
 
     def _on_clock(self, msg) -> None:
         with self.lock:
@@ -112,9 +132,9 @@ class ControllerStandIn:
 
 
 def _run_trial(launcher, ros_node, until_s: float, pump: bool = True,
-               pump_at_s: float | None = None, **overrides):
+               pump_at_s: float | None = None, ack_first: bool = False, **overrides):
     stand_in = ControllerStandIn(ros_node.node, pump=pump, pump_at_ns=None if pump_at_s is None
-                                 else round(pump_at_s * 1e9))
+                                 else round(pump_at_s * 1e9), ack_first=ack_first)
     sim = launcher.ros_run('sgi_sim', 'sim_node', params=_sim_params(**overrides))
     # The DEM plant prepares its bed once per machine (cached by scene and seed): minutes.
     sim.wait_for_output(r'sim_node ready', timeout=240)
@@ -156,14 +176,33 @@ def test_lockstep_same_seed_gives_identical_imu_data(launcher, ros_node):
     a = {s[0]: s for s in first.imu}
     b = {s[0]: s for s in second.imu}
     common = sorted(set(a) & set(b))
-    # Both runs cover the release and the trigger (sample gaps would have been lockstep
-    # timeouts: none expected, but data equality is what determinism means).
-    assert len(common) >= 0.95 * len(a) and common[0] < RELEASE_AT_S * 1e9
+    # Both runs cover the release and the trigger up to 1.5 s (a run goes on a little while
+    # it is stopped; sample gaps would have been lockstep timeouts: none expected, but data
+    # equality is what determinism means).
+    low, until = max(min(a), min(b)), round(1.5e9)
+    assert {t for t in a if low <= t <= until} == {t for t in b if low <= t <= until}
+    assert common[0] < RELEASE_AT_S * 1e9
     assert first.pump_sent_at_ns == second.pump_sent_at_ns is not None
     assert [a[t] for t in common] == [b[t] for t in common]
     third = _run_trial(launcher, ros_node, until_s=1.3, seed=12)
     c = {s[0]: s for s in third.imu}
     assert [a[t] for t in sorted(set(a) & set(c))] != [c[t] for t in sorted(set(a) & set(c))]
+
+
+def test_a_decision_reaches_the_plant_before_the_next_sample_in_any_delivery_order(
+        launcher, ros_node):
+    """The ack of the triggering sample arrives 50 ms before its pump command: the sim waits
+    for the command the ack counts, so the bladder starts at the same sample and every IMU
+    sample is the same as when the command comes first."""
+    in_order = _run_trial(launcher, ros_node, until_s=1.4)
+    ack_first = _run_trial(launcher, ros_node, until_s=1.4, ack_first=True)
+    assert in_order.pump_sent_at_ns == ack_first.pump_sent_at_ns is not None
+    a = {s[0]: s for s in in_order.imu}
+    b = {s[0]: s for s in ack_first.imu}
+    common = sorted(set(a) & set(b))
+    assert common and common[-1] > in_order.pump_sent_at_ns + 50 * PERIOD_NS
+    assert [a[t] for t in common] == [b[t] for t in common]
+    assert in_order.radius[:len(ack_first.radius)] == ack_first.radius[:len(in_order.radius)]
 
 
 def test_dem_plant_small_bed(launcher, ros_node):
@@ -185,5 +224,6 @@ def test_dem_plant_small_bed(launcher, ros_node):
     a = {s[0]: s for s in first.imu}
     b = {s[0]: s for s in second.imu}
     common = sorted(set(a) & set(b))
-    assert len(common) >= 0.95 * len(a)
+    low, until = max(min(a), min(b)), round(1.1e9)
+    assert {t for t in a if low <= t <= until} == {t for t in b if low <= t <= until}
     assert [a[t] for t in common] == [b[t] for t in common]

@@ -17,6 +17,7 @@ record                    where                        producer
 :class:`DeviceTrigger`    ``autonomous/triggered``     bridge_node, sim_node
 :class:`GyroBias`         ``gyro_bias``                bridge_node, sim_node
 :class:`ReleaseReply`     ``magnet/release`` reply     release_node, sim_node
+:class:`LockstepAck`      ``controller/ack``           controller_node (sim lockstep)
 ========================  ===========================  =====================================
 """
 
@@ -390,3 +391,32 @@ class ReleaseReply:
         return cls(_take(n, data, 'stamp_ns', 'int'), _take(n, data, 't_us', 'int', None),
                    _take(n, data, 'boot_id', 'str', None),
                    _take(n, data, 'round_trip_ns', 'int', None))
+
+
+@dataclass(frozen=True, slots=True)
+class LockstepAck:
+    """The controller's decision for the IMU sample stamped ``stamp_ns`` is complete, and it
+    has published ``pump_commands`` ``pump/command`` messages since it started, the ones for
+    this sample included. sim_node takes the next sample only when it holds this ack AND that
+    many pump commands, so a decision reaches the plant before the next sample whatever order
+    DDS delivers the two topics in (decision 010)."""
+
+    NAME: ClassVar[str] = 'controller/ack'
+    stamp_ns: int
+    pump_commands: int
+
+    def to_json(self) -> str:
+        # Hot path (one per IMU sample): two ints need no general encoder.
+        return f'{{"pump_commands": {int(self.pump_commands)}, "stamp_ns": {int(self.stamp_ns)}}}'
+
+    @classmethod
+    def from_json(cls, text: str) -> LockstepAck:
+        data = _load(cls.NAME, text)
+        n = cls.NAME
+        stamp_ns = _take(n, data, 'stamp_ns', 'int')
+        pump_commands = _take(n, data, 'pump_commands', 'int')
+        if stamp_ns < 0:
+            raise RecordError(n, 'stamp_ns', stamp_ns, 'must be >= 0')
+        if pump_commands < 0:
+            raise RecordError(n, 'pump_commands', pump_commands, 'must be >= 0')
+        return cls(stamp_ns, pump_commands)

@@ -78,8 +78,9 @@ CONTROLLER_TRIGGER = Topic('controller/trigger', 'std_msgs/msg/String', QosKind.
                            'the first pump activation of a trial (JSON)')
 CONTROLLER_STATE = Topic('controller/state', 'std_msgs/msg/String', QosKind.LATCHED,
                          "the controller's state on every change (JSON)")
-CONTROLLER_ACK = Topic('controller/ack', 'std_msgs/msg/Header', QosKind.HANDSHAKE,
-                       'stamp of the IMU sample whose decision is complete (lockstep)')
+CONTROLLER_ACK = Topic('controller/ack', 'std_msgs/msg/String', QosKind.HANDSHAKE,
+                       'the IMU sample whose decision is complete and the number of pump '
+                       'commands sent so far (lockstep, JSON)')
 CONTROLLER_HEARTBEAT = Topic('controller/heartbeat', 'std_msgs/msg/String', QosKind.COMMAND,
                              'the armed controller is alive: its pump claim session (JSON, '
                              'every 0.1 s while armed)')

@@ -70,12 +70,12 @@ from sgi_common.control.pump_claim import (
     session_from_answer,
 )
 from sgi_common.control.rule import Decision, ThresholdRule, TriggerEvent
-from sgi_common.records import ControllerState, DeviceTrigger, RecordError
+from sgi_common.records import ControllerState, DeviceTrigger, LockstepAck, RecordError
 from sgi_common.ros import diagnostics, parameters, service
 from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.node_runner import run_node
-from sgi_common.ros.qos import topic_profile
-from std_msgs.msg import Float32, Header, String
+from sgi_common.ros.qos import QuietEvents, topic_profile
+from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
 
 from sgi_control import ros_conv
@@ -87,7 +87,7 @@ DIAGNOSTICS_PERIOD_S = 1.0
 DIAGNOSTIC_NAME = 'sgi_control: controller'
 
 
-class ControllerNode(Node):
+class ControllerNode(QuietEvents, Node):
     """Threshold controller: ``controller/arm`` / ``controller/disarm`` drive one trial."""
 
     def __init__(self, **node_kwargs: Any) -> None:
@@ -143,10 +143,12 @@ class ControllerNode(Node):
                                                 topic_profile(topics.CONTROLLER_STATE))
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name,
                                                topic_profile(topics.DIAGNOSTICS))
-        # Lockstep handshake of sgi_sim's sim_node: after each IMU sample's decision (and its
-        # pump/command, if any) echo the sample's stamp, so the sim takes the next sample.
-        self._ack_pub = self.create_publisher(Header, topics.CONTROLLER_ACK.name,
+        # Lockstep handshake of sgi_sim's sim_node (decision 010): after each IMU sample's
+        # decision, its stamp and the number of pump/command messages sent so far, so the sim
+        # takes the next sample only once it holds them all.
+        self._ack_pub = self.create_publisher(String, topics.CONTROLLER_ACK.name,
                                               topic_profile(topics.CONTROLLER_ACK))
+        self._pump_commands_sent = 0
         # Draining (sgi_common.ros.draining): a burst of samples is taken in one callback, or
         # the controller falls behind on a loaded 2-core machine. A release message queued
         # behind a burst then reaches the rule after those samples: the rule does not need it
@@ -238,7 +240,8 @@ class ControllerNode(Node):
             self._act(decision)
             self._check_device_agreement(received_s)
         if self._ack_pub.get_subscription_count():  # only a sim in lockstep listens
-            self._ack_pub.publish(Header(stamp=msg.header.stamp))
+            self._ack_pub.publish(String(data=LockstepAck(
+                stamp_ns, self._pump_commands_sent).to_json()))
 
     def _on_release(self, msg: TimeReference) -> None:
         stamp_s = ros_conv.stamp_to_ns(msg.header.stamp) * 1e-9
@@ -635,6 +638,9 @@ class ControllerNode(Node):
 
     # ---- outputs ---------------------------------------------------------------------------
     def _publish_pump(self, duty: float) -> None:
+        # Counted before it goes out: an ack may claim a command the sim still has to
+        # receive (it waits for it), never one it does not know of.
+        self._pump_commands_sent += 1
         self._pump_pub.publish(Float32(data=float(duty)))
 
     def _publish_state(self) -> None:

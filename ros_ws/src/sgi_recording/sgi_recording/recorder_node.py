@@ -26,7 +26,7 @@ from sgi_common.ros.diagnostics import publish_status
 from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.parameters import declare
-from sgi_common.ros.qos import topic_profile
+from sgi_common.ros.qos import QuietEvents, topic_profile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -75,7 +75,7 @@ def message_class(type_name: str) -> type:
     return getattr(module, parts[2])
 
 
-class RecorderNode(Node):
+class RecorderNode(QuietEvents, Node):
     """Records the configured topics into one bag between ``recorder/start`` and ``stop``."""
 
     def __init__(self, **kwargs: Any) -> None:

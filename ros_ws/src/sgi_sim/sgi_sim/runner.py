@@ -186,6 +186,12 @@ class SimRunner:
     the intruder board, the release board and the release node's interlocks; ``gate`` is the
     lockstep gate. ``ack_publishers()``: how many publishers the ack topic has;
     ``monotonic()``: wall time, s; ``warn(text)``: a warning for the log.
+
+    ``waiter(timeout_s)``: how :meth:`run` waits for its turn, called WITHOUT the runner's
+    lock; it returns when input may have arrived (it may itself deliver the acks and pump
+    commands: the node takes them on the worker thread, no executor hand-off on the lockstep
+    path) or after ``timeout_s``. ``wake_hook()``: called whenever a callback posts work, so
+    that such a waiter returns. Without them the runner waits on its own condition variable.
     """
 
     def __init__(self, stepper: PlantStepper, imu: ImuModel, board: VirtualIntruderBoard,
@@ -193,7 +199,9 @@ class SimRunner:
                  gate: LockstepGate, outputs: SimOutputs, settings: RunnerSettings, *,
                  ack_publishers: Callable[[], int],
                  monotonic: Callable[[], float] = time.monotonic,
-                 warn: Callable[[str], None] = lambda _text: None) -> None:
+                 warn: Callable[[str], None] = lambda _text: None,
+                 waiter: Callable[[float], None] | None = None,
+                 wake_hook: Callable[[], None] | None = None) -> None:
         self.stepper = stepper
         self.clock = stepper.clock
         self.imu = imu
@@ -207,11 +215,13 @@ class SimRunner:
         self._monotonic = monotonic
         self._warn = warn
         self._cv = threading.Condition()
+        self._waiter = waiter
+        self._wake_hook = wake_hook
         self._inbox: list[object] = []
         self._calibration_done = threading.Event()
         self._calibration_result: tuple[CalibrationResult | None, str | None] | None = None
         self.counts = {'samples': 0, 'pump_commands': 0, 'pump_refused': 0, 'releases': 0,
-                       'late_samples': 0}
+                       'late_samples': 0, 'bad_acks': 0}
         self._pump_claims = 0
         self._warned: set[str] = set()
         self._last_status_ns = -STATUS_PERIOD_NS
@@ -231,7 +241,7 @@ class SimRunner:
         """Replace some settings (runtime parameter changes), e.g. ``real_time_factor``."""
         with self._cv:
             self.settings = replace(self.settings, **changes)
-            self._cv.notify_all()
+            self._notify()
 
     def health(self) -> tuple[int, str]:
         """(diagnostic level 0/1, message): a warning once an ack was missed or a pump
@@ -245,17 +255,34 @@ class SimRunner:
             return self.interlocks.refusals(self.clock.now_ns)
 
     # ---- inputs (callbacks, any thread; they never wait for the physics) ------------------
-    def ack(self, stamp_ns: int) -> None:
-        """The controller's decision for the sample stamped ``stamp_ns`` is complete."""
+    def ack(self, stamp_ns: int, pump_commands: int = 0) -> None:
+        """The controller's decision for the sample stamped ``stamp_ns`` is complete; it had
+        sent ``pump_commands`` pump commands by then (:class:`~sgi_sim.sim_clock.LockstepGate`).
+        """
         with self._cv:
             if self.hop_log is not None:
                 self.hop_log.acked(stamp_ns, self._monotonic())
-            self.gate.ack(stamp_ns)
-            self._cv.notify_all()
+            self.gate.ack(stamp_ns, pump_commands)
+            self._notify()
+
+    def bad_ack(self, reason: str) -> None:
+        """An ack that could not be read: counted (the sample waits on, to the timeout)."""
+        with self._cv:
+            self.counts['bad_acks'] += 1
+            self._warn_once('bad_ack', f'unreadable lockstep ack: {reason}')
 
     def pump(self, duty: float) -> None:
         """A pump command (``pump/command``): applied before the next sample."""
-        self._post(_Pump(float(duty)))
+        with self._cv:
+            self.gate.pump_command()
+            self._inbox.append(_Pump(float(duty)))
+            self._notify()
+
+    def _notify(self) -> None:
+        """With the lock held: something was posted; a waiting :meth:`run` looks again."""
+        self._cv.notify_all()
+        if self._wake_hook is not None:
+            self._wake_hook()
 
     def autonomous(self, enabled: bool, omega_start_dps: float, duty: float,
                    latch: bool, max_on_ms: int | None = None) -> None:
@@ -320,7 +347,7 @@ class SimRunner:
             self.interlocks.on_release()
             done = threading.Event()
             self._inbox.append(_Release(done))
-            self._cv.notify_all()
+            self._notify()
         if not done.wait(wait_s):
             return Answer(False, 'sim not advancing: release pending')
         stamp_ns = self.released_at_ns
@@ -330,7 +357,7 @@ class SimRunner:
     def _post(self, command: object) -> None:
         with self._cv:
             self._inbox.append(command)
-            self._cv.notify_all()
+            self._notify()
 
     # ---- the loop --------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
@@ -353,7 +380,7 @@ class SimRunner:
     def wake(self) -> None:
         """Wake a waiting :meth:`run` (to look at its stop flag now)."""
         with self._cv:
-            self._cv.notify_all()
+            self._notify()
 
     def step(self, block: bool = False) -> bool:
         """One turn: take the next sample if it is due. With ``block``, wait for it up to
@@ -363,17 +390,22 @@ class SimRunner:
                 self._wall_anchor = self._monotonic()
                 self._sim_anchor = self.clock.now_ns
             wait_s = self.turn()
-            if wait_s is not None:
-                if block:
-                    self._cv.wait(wait_s)
+            if wait_s is None:
+                if self.hop_log is not None:
+                    self.hop_log.turn(self._monotonic())
+                inbox, self._inbox = self._inbox, []
+                if self._auto_release_due():
+                    self.release_board.release()
+                    self.interlocks.on_release()
+                    inbox.append(_Release(None))
+            elif not block:
                 return False
-            if self.hop_log is not None:
-                self.hop_log.turn(self._monotonic())
-            inbox, self._inbox = self._inbox, []
-            if self._auto_release_due():
-                self.release_board.release()
-                self.interlocks.on_release()
-                inbox.append(_Release(None))
+            elif self._waiter is None:
+                self._cv.wait(wait_s)
+                return False
+        if wait_s is not None:
+            self._waiter(wait_s)  # outside the lock: it may deliver acks and commands
+            return False
         self._handle(inbox)
         self._take_sample()
         return True
@@ -381,8 +413,10 @@ class SimRunner:
     def turn(self) -> float | None:
         """With the lock held: None when the next sample may be taken now, else the wall
         seconds to wait before asking again."""
-        ack_publishers = self._ack_publishers()
         gate = self.gate
+        if gate.enabled and gate.complete:
+            return None  # the usual case: no graph query on the per-sample path
+        ack_publishers = self._ack_publishers()
         if gate.enabled and (ack_publishers > 0 or self.settings.wait_for_acker):
             if ack_publishers > 0 and gate.may_advance(self._monotonic(), ack_publishers):
                 return None

@@ -4,14 +4,17 @@ Sim time is integer nanoseconds: sample k is taken at ``start_ns + k * period_ns
 MPU-6050 rates divide 1e9 exactly, so there is no drift). Between two samples the plant is
 advanced by one period, split at the instants where a delayed command takes effect.
 
-Lockstep handshake (the one a simulated trial relies on for determinism): after publishing
-the sample stamped ``t_k`` the sim waits until it has received an ACK whose stamp is >= t_k
-from the controller, i.e. the controller's decision for that sample (its ``pump/command``,
-if any, is sent BEFORE the ack). A command received while waiting for the ack of sample k is
-stamped t_k and takes effect at ``t_k + actuation_delay``: independent of host timing, so two
-runs with the same seed publish identical data. Escape hatches, both counted: no ack
-publisher matched -> free-run (paced by ``real_time_factor``); no ack within
-``lockstep_timeout_s`` of wall time -> advance anyway (``acks_missed``).
+Lockstep handshake (the one a simulated trial relies on for determinism; decision 010):
+after publishing the sample stamped ``t_k`` the sim waits until it holds the controller's ACK
+of that sample (stamp >= t_k) AND every ``pump/command`` the ack says the controller had sent
+by then (the ack carries that count). The two topics are separate DDS streams whose relative
+delivery order is not guaranteed; counting makes the order irrelevant: whatever the
+controller decided for sample k is in the sim before it computes sample k + 1. A command
+received while waiting for the ack of sample k is stamped t_k and takes effect at
+``t_k + actuation_delay``: independent of host timing, so two runs with the same seed publish
+identical data. Escape hatches, both counted: no ack publisher matched -> free-run (paced by
+``real_time_factor``); the ack or its commands not complete within ``lockstep_timeout_s`` of
+wall time -> advance anyway (``acks_missed``).
 """
 
 from __future__ import annotations
@@ -94,7 +97,11 @@ class ActuationQueue:
 
 
 class LockstepGate:
-    """Decides, per sample, whether the sim may take the next one (see the module doc)."""
+    """Decides, per sample, whether the sim may take the next one (see the module doc).
+
+    The pump commands are counted over every publisher of ``pump/command``: a second
+    publisher can only make the sim wait less (a simulated trial has one controller).
+    """
 
     def __init__(self, enabled: bool, timeout_s: float) -> None:
         if not math.isfinite(timeout_s) or timeout_s <= 0.0:
@@ -104,30 +111,48 @@ class LockstepGate:
         self._waiting_for_ns: int | None = None
         self._waiting_since_s = 0.0
         self._acked_ns = -1
+        self._commands_needed = 0
         self.acks_received = 0
         self.acks_missed = 0
         self.free_run_samples = 0
+        self.pump_commands_received = 0
+        #: Advances after an ack whose pump commands had not all arrived by the timeout.
+        self.commands_missing = 0
 
     def published(self, stamp_ns: int, wall_s: float) -> None:
         """Sample ``stamp_ns`` is out; from now on wait for its ack."""
         self._waiting_for_ns = stamp_ns
         self._waiting_since_s = wall_s
 
-    def ack(self, stamp_ns: int) -> None:
+    def ack(self, stamp_ns: int, pump_commands: int = 0) -> None:
+        """The controller's ack of ``stamp_ns``, sent after ``pump_commands`` commands."""
         self.acks_received += 1
         self._acked_ns = max(self._acked_ns, stamp_ns)
+        self._commands_needed = max(self._commands_needed, pump_commands)
+
+    def pump_command(self) -> None:
+        """One ``pump/command`` arrived."""
+        self.pump_commands_received += 1
+
+    @property
+    def complete(self) -> bool:
+        """The last published sample's ack and all the commands it counts are here."""
+        return (self._waiting_for_ns is not None and self._acked_ns >= self._waiting_for_ns
+                and self.pump_commands_received >= self._commands_needed)
 
     def may_advance(self, wall_s: float, ack_publishers: int) -> bool:
         """True when the next sample may be taken now (counts which rule allowed it)."""
         if not self.enabled or self._waiting_for_ns is None:
             return True
-        if self._acked_ns >= self._waiting_for_ns:
+        if self.complete:
             return True
         if ack_publishers == 0:
             self.free_run_samples += 1
             return True
         if wall_s - self._waiting_since_s >= self.timeout_s:
             self.acks_missed += 1
+            if self._acked_ns >= self._waiting_for_ns:
+                self.commands_missing += 1
             return True
         return False
 

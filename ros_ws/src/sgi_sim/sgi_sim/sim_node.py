@@ -25,11 +25,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, Imu, TimeReference
 from sgi_common import secrets, topics
 from sgi_common.control.pump_claim import CLAIM_SERVICE, claim_answer
-from sgi_common.records import DeviceTrigger, GyroBias
+from sgi_common.records import DeviceTrigger, GyroBias, LockstepAck, RecordError
 from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.node_runner import run_node
-from sgi_common.ros.qos import QosKind, profile, topic_profile
-from std_msgs.msg import Float32, Header, String
+from sgi_common.ros.qos import QosKind, QuietEvents, profile, topic_profile
+from sgi_common.ros.worker_inbox import WorkerInbox
+from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
 
 from sgi_sim import ros_conv
@@ -51,6 +52,7 @@ from sgi_sim.virtual_boards import VirtualIntruderBoard, VirtualReleaseBoard
 #: Environment variable: a file to write the lockstep hops' wall times to at shutdown
 #: (:class:`sgi_sim.runner.HopLog`; bench/bench_sim_node.py reads it).
 HOP_LOG_ENV = 'SGI_SIM_HOP_LOG'
+LOCKSTEP_INBOX_DEPTH = 100  # queued pump commands / acks the worker can take at once
 CALIBRATION_WAIT_S = 60.0  # wall seconds a calibrate_gyro or release call may wait
 RELEASE_DIAG_NAME = 'sgi_release: release board'  # the release node's status name
 HARDWARE_ID = 'sgi_sim'
@@ -126,7 +128,7 @@ class TopicOutputs:
         self._clock_pub.publish(ros_conv.clock_msg(time.time_ns()))
 
 
-class SimNode(Node):
+class SimNode(QuietEvents, Node):
     """See the module docstring; parameters: :data:`sgi_sim.sim_params.PARAMETERS`."""
 
     def __init__(self) -> None:
@@ -162,6 +164,9 @@ class SimNode(Node):
                                      battery_start_v=p['battery_start_v'])
         release_board = VirtualReleaseBoard(rng)
         self._ack_topic = p['lockstep_ack_topic']
+        # topics mode: the worker itself waits for and takes the lockstep inputs (the ack and
+        # pump/command), with no executor hand-off on the per-sample path (decision 010).
+        self._inbox = WorkerInbox(self) if self._interface == 'topics' else None
         self.runner = SimRunner(
             self._stepper, imu, board, release_board, self._make_interlocks(),
             LockstepGate(p['time_mode'] == 'lockstep', p['lockstep_timeout_s']), self._outputs,
@@ -170,7 +175,9 @@ class SimNode(Node):
                            release_at_s=p['release_at_s'],
                            truth_decimation=p['truth_decimation']),
             ack_publishers=lambda: self.count_publishers(self._ack_topic),
-            warn=lambda text: self.get_logger().warning(text))
+            warn=lambda text: self.get_logger().warning(text),
+            waiter=None if self._inbox is None else self._inbox.wait,
+            wake_hook=None if self._inbox is None else self._inbox.wake)
         self._hop_log_path = os.environ.get(HOP_LOG_ENV, '')
         if self._hop_log_path:
             self.runner.hop_log = HopLog()
@@ -179,15 +186,14 @@ class SimNode(Node):
 
         services = MutuallyExclusiveCallbackGroup()
         reentrant = ReentrantCallbackGroup()
-        # pump/command and the lockstep ack share one exclusive group: they run one at a
-        # time in wait-set order, so a command sent before its ack is queued before it.
-        lockstep = MutuallyExclusiveCallbackGroup()
         if self._interface == 'topics':
-            # Created BEFORE the ack subscription: when both are ready, rclpy's executor
-            # takes the pump command first (it ranks subscriptions by creation order).
-            self.create_subscription(Float32, topics.PUMP_COMMAND.name, self._on_pump_command,
-                                     topic_profile(topics.PUMP_COMMAND),
-                                     callback_group=lockstep)
+            # Deeper than the publisher's history: every command counts for the lockstep.
+            self._inbox.add(Float32, topics.PUMP_COMMAND.name,
+                            profile(QosKind.COMMAND, depth=LOCKSTEP_INBOX_DEPTH),
+                            self._on_pump_command)
+            self._inbox.add(String, self._ack_topic,
+                            profile(QosKind.HANDSHAKE, depth=LOCKSTEP_INBOX_DEPTH),
+                            self._on_ack)
             self.create_subscription(String, topics.RECORDER_STATUS.name,
                                      self._on_recorder_status,
                                      topic_profile(topics.RECORDER_STATUS),
@@ -207,8 +213,10 @@ class SimNode(Node):
             self._http = None
         else:
             self._http = self._start_http()
-        self.create_subscription(Header, self._ack_topic, self._on_ack,
-                                 profile(QosKind.HANDSHAKE), callback_group=lockstep)
+            # http mode cannot run in lockstep (the emulators sample on host time): an ack is
+            # only counted, on the executor.
+            self.create_subscription(String, self._ack_topic, self._on_ack,
+                                     profile(QosKind.HANDSHAKE), callback_group=reentrant)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name='sim-worker', daemon=True)
         self._worker.start()
@@ -280,8 +288,13 @@ class SimNode(Node):
         return None
 
     # ---- callbacks: hand the work to the runner ------------------------------------------
-    def _on_ack(self, msg: Header) -> None:
-        self.runner.ack(ros_conv.time_ns(msg.stamp))
+    def _on_ack(self, msg: String) -> None:
+        try:
+            ack = LockstepAck.from_json(msg.data)
+        except RecordError as error:
+            self.runner.bad_ack(str(error))
+            return
+        self.runner.ack(ack.stamp_ns, ack.pump_commands)
 
     def _on_pump_command(self, msg: Float32) -> None:
         self.runner.pump(float(msg.data))
@@ -357,6 +370,8 @@ class SimNode(Node):
             'sim_time_s': f'{now / NS_PER_S:.6f}', 'plant': self._plant.name,
             'plant_frozen': self._plant.frozen, 'interface': self._interface,
             'acks_received': gate.acks_received, 'acks_missed': gate.acks_missed,
+            'ack_commands_missing': gate.commands_missing,
+            'pump_commands_received': gate.pump_commands_received,
             'free_run_samples': gate.free_run_samples, 'boot_id': board.boot_id,
             'battery_v': f'{board.battery_v:.3f}', 'pump_duty': board.pump_duty})
         if self._dem is not None:

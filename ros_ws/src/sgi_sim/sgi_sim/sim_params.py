@@ -42,10 +42,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('real_time_factor', 1.0, 'sim seconds per wall second when free-running '
               '(also lockstep with no ack publisher); 0 = as fast as possible',
               min_value=0.0, max_value=1000.0),
-    ParamSpec('lockstep_ack_topic', 'controller/ack', 'std_msgs/Header topic: stamp = the '
-              'imu/data_raw stamp whose decision is complete', read_only=True),
-    ParamSpec('lockstep_timeout_s', 2.0, 'wall seconds to wait for an ack before advancing '
-              'anyway (counted as acks_missed)', 's', 0.001, 600.0),
+    ParamSpec('lockstep_ack_topic', 'controller/ack', 'std_msgs/String topic of JSON acks: '
+              'the imu/data_raw stamp whose decision is complete and the pump/command count '
+              'sent by then', read_only=True),
+    ParamSpec('lockstep_timeout_s', 2.0, 'wall seconds to wait for an ack and the pump '
+              'commands it counts before advancing anyway (counted as acks_missed)', 's',
+              0.001, 600.0),
     ParamSpec('lockstep_wait_for_acker', False, 'lockstep: take no sample at all until a '
               'publisher of lockstep_ack_topic exists (false: free-run at real_time_factor '
               'meanwhile)', read_only=True),

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from sgi_common.topics import (
@@ -13,7 +16,8 @@ from sgi_common.topics import (
     Topic,
 )
 
-__all__ = ['QosKind', 'profile', 'topic_profile']
+__all__ = ['QosKind', 'QuietEvents', 'profile', 'quiet_publisher_events',
+           'quiet_subscription_events', 'topic_profile']
 
 _PROFILES: dict[QosKind, tuple[int, ReliabilityPolicy, DurabilityPolicy]] = {
     QosKind.STREAM: (STREAM_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
@@ -48,3 +52,36 @@ def profile(kind: QosKind, depth: int | None = None) -> QoSProfile:
 def topic_profile(topic: Topic, depth: int | None = None) -> QoSProfile:
     """:func:`profile` of ``topic``'s kind."""
     return profile(topic.qos, depth)
+
+
+# rclpy gives every publisher and subscription two default QoS event handlers (incompatible
+# QoS, incompatible type) that only log; each is a waitable the executor adds to its wait set
+# and polls on EVERY wait, in Python. A node on the per-sample path (the controller at 500 Hz
+# in a lockstep simulation) spent a large part of each sample there. Every topic's QoS
+# comes from this module, so the project's own nodes cannot disagree; a foreign tool that
+# asks for an incompatible QoS still gets the warning from its own handlers.
+
+
+def quiet_publisher_events() -> PublisherEventCallbacks:
+    """Event callbacks for ``create_publisher``: none (no waitables for the executor)."""
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def quiet_subscription_events() -> SubscriptionEventCallbacks:
+    """Event callbacks for ``create_subscription``: none (no waitables for the executor)."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
+class QuietEvents:
+    """Node mixin (``class MyNode(QuietEvents, Node)``): its publishers and subscriptions,
+    rclpy's own ones made in ``Node.__init__`` (parameter events, the /clock of sim time)
+    included, get no default QoS event handlers unless the caller passes some."""
+
+    def create_publisher(self, *args: Any, event_callbacks: Any = None, **kwargs: Any) -> Any:
+        return super().create_publisher(  # type: ignore[misc]
+            *args, event_callbacks=event_callbacks or quiet_publisher_events(), **kwargs)
+
+    def create_subscription(self, *args: Any, event_callbacks: Any = None,
+                            **kwargs: Any) -> Any:
+        return super().create_subscription(  # type: ignore[misc]
+            *args, event_callbacks=event_callbacks or quiet_subscription_events(), **kwargs)
