@@ -1,6 +1,8 @@
 """Command lines of the scene layer (no ROS).
 
-- ``prepare_bed`` (console script): pour and cache beds for seeds.
+- ``prepare_bed`` (console script): pour and cache beds for seeds, one after another (one
+  core; run one process per seed for several cores, as sim_campaign does), a progress line
+  every ``--progress-every`` s while pouring.
   ``prepare_bed --seeds 0 1 2 [--scene my.yaml] [--set plate_friction=0.3] [--force]``
 - ``python -m sgi_dem.cli trial --ballast 2 --mode threshold --seed 0`` : one simulated trial,
   summary as JSON (optionally the series as .npz with ``--out``).
@@ -61,22 +63,38 @@ def prepare_bed_main(argv: list[str] | None = None) -> int:
     parser.add_argument('--force', action='store_true', help='re-pour even if cached')
     parser.add_argument('--walls', action='store_true',
                         help='side walls instead of periodic x (the side-wall scene)')
-    parser.add_argument('--quiet', action='store_true')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no line per pouring phase (progress lines still come)')
+    parser.add_argument('--progress-every', type=float, default=15.0, metavar='S',
+                        help='wall s between progress lines while pouring (0: none)')
+    parser.add_argument('--progress-json', action='store_true',
+                        help='progress lines as JSON ({"progress": {...}}) on stdout, '
+                             'for a program reading them (sim_campaign)')
     args = parser.parse_args(argv)
+    if not args.progress_every >= 0.0:
+        parser.error(f'--progress-every must be >= 0 s, got {args.progress_every!r}')
     from sgi_dem.bed import bed_cache_path, get_bed, prepare_bed, save_bed
+
+    def progress(info) -> None:
+        if args.progress_json:
+            print(json.dumps({'progress': info.to_dict()}), flush=True)
+        else:
+            print(f'seed {info.seed}: {info.text()}', file=sys.stderr, flush=True)
 
     try:
         scene = scene_from_args(args)
         if args.walls:
             scene = scene.with_changes(periodic_x=False)
         log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        pour_args = {'log': log, 'progress': progress if args.progress_every > 0 else None,
+                     'progress_every_s': args.progress_every}
         for seed in args.seeds:
             path = bed_cache_path(scene, seed)
             if args.force:
-                bed = prepare_bed(scene, seed, log=log)
+                bed = prepare_bed(scene, seed, **pour_args)
                 save_bed(bed, path)
             else:
-                bed = get_bed(scene, seed, log=log)
+                bed = get_bed(scene, seed, **pour_args)
             print(json.dumps({'seed': seed, 'path': str(path), 'from_cache': bed.from_cache,
                               'n_grains': bed.n_grains, 'phi_2d': round(bed.phi_2d, 4),
                               'surface_y_m': round(bed.surface_y_m, 5),
