@@ -46,7 +46,9 @@ def test_side_wall_trial_runs_through_the_campaign_with_its_trial_block(tmp_path
                           stdin=subprocess.DEVNULL)
     log = done.stdout[-4000:] + done.stderr[-2000:]
     assert done.returncode == 0, log
-    assert 'beds (walled): seeds [0]' in done.stdout, log
+    # Its own walled bed: poured now (or found in the cache a previous run left).
+    assert ('bed seed 0 (walled): ready' in done.stdout
+            or 'bed seed 0 (walled): cached' in done.stdout), log
 
     (summary_file,) = (out / 'trials').glob('*.json')
     summary = json.loads(summary_file.read_text())

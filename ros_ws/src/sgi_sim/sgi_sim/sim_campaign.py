@@ -41,7 +41,6 @@ others are kept; ``--resume`` re-runs the failed ones), 2 bad campaign file or a
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 import json
 import math
@@ -75,6 +74,7 @@ REPORT_DIR = 'report'
 STOP_GRACE_S = 45.0  # graph_trial ends its four processes (SIGINT, then TERM/KILL) in this
 SIM_WATCH_S = 5.0    # wall seconds between looks at sim_node's log for a fatal stop
 HEARTBEAT_S = 30.0   # wall seconds between progress lines while trials run
+POUR_PROGRESS_S = 15.0  # wall seconds between a pouring bed's progress lines
 
 
 class SimCampaignError(SgiSimError):
@@ -193,31 +193,158 @@ def bed_seeds_needed(campaign: SimCampaign, pending: list) -> tuple[list[int], l
     return sorted(periodic), sorted(walled)
 
 
-def prepare_beds(campaign: SimCampaign, seeds: list[int], say, walls: bool = False) -> float:
-    """Prepare (or find cached) every bed ``seeds`` needs (``walls``: the walled region of
-    the side-wall trials); returns the wall seconds."""
-    if campaign.sim.plant != 'dem' or not seeds:
-        return 0.0
+def bed_scene(campaign: SimCampaign, walls: bool = False):
+    """The scene the campaign's trials pour their beds with (``walls``: the walled region)."""
+    from sgi_dem.scene import SceneConfig
+
+    scene = SceneConfig.from_yaml(campaign.sim.scene_file) if campaign.sim.scene_file \
+        else SceneConfig().validate()
+    return scene.with_changes(periodic_x=False) if walls else scene
+
+
+@dataclass
+class BedJob:
+    """One bed a session needs: cached already, or poured by a ``prepare_bed`` process."""
+
+    seed: int
+    walls: bool = False
+    state: str = 'queued'  # queued | pouring | ready | failed
+    started: float = 0.0
+    wall_s: float = 0.0
+    eta_s: float | None = None  # the pour's own latest estimate of its wall s left ...
+    eta_at: float = 0.0         # ... made at this clock time
+    failure: str = ''
+    proc: subprocess.Popen | None = None
+
+    @property
+    def key(self) -> tuple[int, bool]:
+        return (self.seed, self.walls)
+
+    @property
+    def label(self) -> str:
+        return f'bed seed {self.seed}{" (walled)" if self.walls else ""}'
+
+
+def bed_jobs(campaign: SimCampaign, pending: list) -> list[BedJob]:
+    """The beds ``pending`` needs, those already cached marked ready (no process for them)."""
+    if campaign.sim.plant != 'dem':
+        return []
+    from sgi_dem.bed import bed_cache_path
+
+    periodic, walled = bed_seeds_needed(campaign, pending)
+    jobs = []
+    for walls, seeds in ((False, periodic), (True, walled)):
+        if not seeds:
+            continue
+        scene = bed_scene(campaign, walls)
+        for seed in seeds:
+            cached = bed_cache_path(scene, seed).exists()
+            jobs.append(BedJob(seed, walls, state='ready' if cached else 'queued'))
+    return jobs
+
+
+def trial_bed_key(campaign: SimCampaign, trial) -> tuple[int, bool] | None:
+    """The (seed, walls) of the bed a trial runs on; None for a plant without beds."""
+    if campaign.sim.plant != 'dem':
+        return None
+    return (campaign.bed_seed(trial.repetition), trial.condition.side_wall.present)
+
+
+def pour_argv(campaign: SimCampaign, job: BedJob) -> list[str]:
+    """``prepare_bed`` for one bed, its progress as JSON lines on stdout (one core)."""
     argv = [sys.executable, '-m', 'sgi_dem.cli', 'prepare_bed', '--quiet',
-            '--seeds', *[str(s) for s in seeds]]
+            '--progress-json', '--progress-every', repr(POUR_PROGRESS_S),
+            '--seeds', str(job.seed)]
     if campaign.sim.scene_file:
         argv += ['--scene', campaign.sim.scene_file]
-    if walls:
+    if job.walls:
         argv.append('--walls')
-    say(f'beds{" (walled)" if walls else ""}: seeds {seeds} (pour and relax those not '
-        'cached: minutes each on 2 cores)')
-    started = time.monotonic()
-    done = subprocess.run(argv, stdin=subprocess.DEVNULL, capture_output=True, text=True)
-    wall = time.monotonic() - started
-    if done.returncode != 0:
-        raise SimCampaignError(f'bed preparation failed ({done.returncode}): '
-                               f'{done.stderr.strip()[-500:]}')
-    for line in done.stdout.splitlines():
-        bed = json.loads(line)
-        how = 'cached' if bed['from_cache'] else f'poured in {bed["prep_wall_s"]} s'
-        say(f'  bed seed {bed["seed"]}: {bed["n_grains"]} grains, {how} ({bed["path"]})')
-    say(f'beds ready in {wall:.1f} s wall')
-    return wall
+    return argv
+
+
+# --- the session's ETA (no ROS, no clock of its own: unit-tested with given numbers) --------
+def list_schedule(slot_free_s: list[float], jobs: list[tuple[float, float]],
+                  slots: int) -> tuple[list[float], float]:
+    """Each job's end (wall s from now) and the last end, the jobs started in order, each on
+    the first slot free, not before its earliest start.
+
+    slot_free_s: when each busy slot frees (the running jobs' estimated time left, s);
+    jobs: (duration s, earliest start s) in the order they will be started (the scheduler's
+    rule: a trial cannot start before its bed is ready).
+    """
+    import heapq
+
+    free = sorted(max(0.0, t) for t in slot_free_s)
+    free += [0.0] * max(0, slots - len(free))
+    heapq.heapify(free)
+    last = max(free) if free else 0.0
+    ends = []
+    for duration, ready_at in jobs:
+        end = max(heapq.heappop(free), ready_at) + duration
+        heapq.heappush(free, end)
+        ends.append(end)
+        last = max(last, end)
+    return ends, last
+
+
+@dataclass
+class SessionEta:
+    """A session's ETA from what it measured: the finished trials' and pours' wall times.
+
+    A running trial is expected to take the mean finished trial's duration (at least 0 s
+    more: a trial running past the mean never makes the estimate grow), a waiting one the
+    mean; a running pour its own latest estimate (``prepare_bed``'s progress), a waiting pour
+    the mean finished pour, else the running pours' estimated total. The waiting jobs start
+    in the scheduler's order (pours first, then the trials, each not before its bed) on
+    ``slots`` slots. Before the session's first trial has finished there is no estimate (the
+    line says so): a trial's cost depends on the machine, the plant and the load, and no
+    stated prior would be better than one measured here.
+    """
+
+    slots: int
+    trial_s: list[float] = field(default_factory=list)
+    pour_s: list[float] = field(default_factory=list)
+
+    def estimate_s(self, trials_running_s: list[float], trials_waiting: list[object],
+                   pours_running: dict[object, tuple[float, float | None]],
+                   pours_waiting: list[object]) -> float | None:
+        """Wall s left, or None when not yet known.
+
+        trials_running_s: elapsed wall s of each running trial; trials_waiting: for each
+        trial not started, the key of the bed it needs (None or a ready bed's key: it can
+        start now); pours_running: bed key -> (elapsed s, estimate of s left or None);
+        pours_waiting: the keys of the beds not started, in order.
+        """
+        if not self.trial_s or any(left is None for _e, left in pours_running.values()):
+            return None
+        trial = sum(self.trial_s) / len(self.trial_s)
+        if self.pour_s:
+            pour = sum(self.pour_s) / len(self.pour_s)
+        elif pours_running:
+            pour = sum(e + left for e, left in pours_running.values()) / len(pours_running)
+        elif pours_waiting:
+            return None
+        else:
+            pour = 0.0
+        busy = [max(trial - e, 0.0) for e in trials_running_s]
+        bed_ready = {key: left for key, (_e, left) in pours_running.items()}
+        busy += list(bed_ready.values())
+        ends, _last = list_schedule(busy, [(pour, 0.0)] * len(pours_waiting), self.slots)
+        bed_ready.update(zip(pours_waiting, ends, strict=True))
+        # Again with the waiting trials behind the pours (the same slots, in the same order).
+        jobs = [(pour, 0.0)] * len(pours_waiting)
+        jobs += [(trial, bed_ready.get(key, 0.0)) for key in trials_waiting]
+        return list_schedule(busy, jobs, self.slots)[1]
+
+
+def eta_text(done: int, total: int, eta_s: float | None) -> str:
+    """``n/N`` and the ETA (or when there will be one)."""
+    text = f'{done}/{total}'
+    if done >= total:
+        return text
+    if eta_s is None:
+        return text + ', ETA after the first trial'
+    return text + f', ETA {int(eta_s // 60)} min {int(eta_s % 60):02d} s'
 
 
 @dataclass
@@ -239,6 +366,9 @@ class CampaignRun:
     failed: list[str] = field(default_factory=list)
     invalid_reruns: int = 0  # invalid trials run again this session
     durations_s: list[float] = field(default_factory=list)
+    clock: object = time.monotonic  # wall clock of the scheduling and the ETA (s)
+    beds: list[BedJob] = field(default_factory=list)
+    beds_span_s: float = 0.0  # wall s from the session's start to its last bed ready
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _stopping: threading.Event = field(default_factory=threading.Event)
 
@@ -358,84 +488,223 @@ class CampaignRun:
                     proc.wait()
                 return fatal[0].split(']: ', 1)[-1][:500]
 
+    def pour_bed(self, job: BedJob, events: queue.SimpleQueue) -> None:
+        """Pour one bed in a ``prepare_bed`` process; its progress lines go to ``events``
+        as they come, then ('bed', job, record or None)."""
+        from sgi_dem.bed import PourProgress
+
+        log = self.out / 'beds' / f'prepare_bed_seed{job.seed}{"_walls" * job.walls}.log'
+        log.parent.mkdir(parents=True, exist_ok=True)
+        record = None
+        with self._lock:
+            if self._stopping.is_set():
+                events.put(('bed', job, None))
+                return
+            try:
+                with open(log, 'wb') as err:
+                    # Own session: a terminal Ctrl-C reaches only this runner (it forwards it).
+                    job.proc = subprocess.Popen(pour_argv(self.campaign, job),
+                                                stdout=subprocess.PIPE, stderr=err,
+                                                stdin=subprocess.DEVNULL, text=True,
+                                                start_new_session=True)
+            except OSError as exc:
+                job.failure = f'cannot start prepare_bed: {exc}'
+                events.put(('bed', job, None))
+                return
+        try:
+            for line in job.proc.stdout:
+                try:
+                    row = json.loads(line)
+                except ValueError:
+                    continue  # not one of prepare_bed's lines (a library's print)
+                if isinstance(row, dict) and isinstance(row.get('progress'), dict):
+                    events.put(('progress', job, PourProgress(**row['progress'])))
+                elif isinstance(row, dict) and row.get('seed') == job.seed:
+                    record = row
+        finally:
+            job.proc.stdout.close()
+            code = job.proc.wait()
+        if code != 0 or record is None:
+            tail = log.read_text(errors='replace').strip()[-500:]
+            job.failure = f'prepare_bed exit code {code}: {tail or "no output"} (see {log})'
+            record = None
+        events.put(('bed', job, record))
+
     def stop(self) -> None:
-        """Forward one SIGINT to every running trial; each ends its processes, then wait."""
+        """Forward one SIGINT to every running trial and pour; each ends its processes."""
         self._stopping.set()
         with self._lock:
             procs = [r.proc for r in self.running.values() if r.proc is not None]
+            pours = [b.proc for b in self.beds if b.proc is not None and b.proc.poll() is None]
         for proc in procs:
             proc.send(signal.SIGINT)
+        for pour in pours:
+            pour.terminate()  # a bed half poured is worthless: nothing to wait for
         deadline = time.monotonic() + STOP_GRACE_S
         for proc in procs:
             proc.wait(max(deadline - time.monotonic(), 0.1))
             proc.kill_group()  # whatever of the trial is left (graph_trial or its nodes)
             proc.wait()
-
-
-    def run(self, pending: list, total: int, done_before: int) -> bool:
-        """Run ``pending`` with up to ``jobs`` at once; True if every one finished."""
-        slots: queue.SimpleQueue[int] = queue.SimpleQueue()
-        for domain in domain_ids(self.jobs):
-            slots.put(domain)
-        session_start = time.monotonic()
-        finished = 0
-
-        def one(trial) -> dict:
-            domain = slots.get()
+        for pour in pours:
             try:
-                for rerun in range(MAX_INVALID_RERUNS + 1):
-                    summary = self.run_trial(trial, domain)
-                    if summary.get('outcome') != 'invalid':
-                        return summary
-                    reasons = '; '.join(str(r) for r in summary.get('invalid_reasons') or [])
-                    if rerun < MAX_INVALID_RERUNS:
-                        with self._lock:
-                            self.invalid_reruns += 1
-                        self.say(f'{trial.trial_id} INVALID (not counted: {reasons}): running '
-                                 f'it again ({rerun + 1} of at most {MAX_INVALID_RERUNS})')
-                return {**summary, 'outcome': 'failed', 'failed_step': 'invalid',
-                        'failure': f'invalid {MAX_INVALID_RERUNS + 1} times: {reasons}'}
-            finally:
-                slots.put(domain)
+                pour.wait(max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                pour.kill()
+                pour.wait()
+
+    def _one_trial(self, trial, domain: int) -> dict:
+        """Run a trial, again at once when it came out invalid (at most MAX_INVALID_RERUNS)."""
+        for rerun in range(MAX_INVALID_RERUNS + 1):
+            summary = self.run_trial(trial, domain)
+            if summary.get('outcome') != 'invalid':
+                return summary
+            reasons = '; '.join(str(r) for r in summary.get('invalid_reasons') or [])
+            if rerun < MAX_INVALID_RERUNS:
+                with self._lock:
+                    self.invalid_reruns += 1
+                self.say(f'{trial.trial_id} INVALID (not counted: {reasons}): running '
+                         f'it again ({rerun + 1} of at most {MAX_INVALID_RERUNS})')
+        return {**summary, 'outcome': 'failed', 'failed_step': 'invalid',
+                'failure': f'invalid {MAX_INVALID_RERUNS + 1} times: {reasons}'}
+
+    def run(self, pending: list, total: int, done_before: int,
+            beds: list[BedJob] | None = None) -> bool:
+        """Pour the ``beds`` not ready and run ``pending``, up to ``jobs`` at once (a pour is
+        one core, a trial one slot); True if every trial finished.
+
+        A trial starts as soon as its bed is ready, while other beds still pour; a slot that
+        frees goes to the next pour first (it unblocks trials), else to the next trial whose
+        bed is ready. A bed that fails to pour fails its trials.
+        """
+        self.beds = list(beds or [])
+        by_key = {b.key: b for b in self.beds}
+        events: queue.SimpleQueue = queue.SimpleQueue()
+        domains = list(domain_ids(self.jobs))
+        waiting = list(pending)
+        session_start = self.clock()
+        eta = SessionEta(self.jobs)
+        finished = 0
+        busy = 0
+        threads: list[threading.Thread] = []
+        for job in self.beds:
+            if job.state == 'ready':
+                self.say(f'{job.label}: cached')
+
+        def bed_of(trial) -> BedJob | None:
+            key = trial_bed_key(self.campaign, trial)
+            return None if key is None else by_key.get(key)
 
         def progress() -> str:
-            from sgi_release.campaign import progress_text
+            now = self.clock()
+            with self._lock:
+                running = [now - r.started for r in self.running.values()]
+            left = eta.estimate_s(
+                running, [None if (b := bed_of(t)) is None or b.state == 'ready' else b.key
+                          for t in waiting],
+                {b.key: (now - b.started, None if b.eta_s is None
+                         else max(b.eta_s - (now - b.eta_at), 0.0))
+                 for b in self.beds if b.state == 'pouring'},
+                [b.key for b in self.beds if b.state == 'queued'])
+            return eta_text(done_before + finished, total, left)
 
-            per_trial = [(time.monotonic() - session_start) / finished] if finished else []
-            return progress_text(done_before + finished, total, per_trial)
+        def start(target, *args) -> None:
+            thread = threading.Thread(target=target, args=args, daemon=True)
+            threads.append(thread)
+            thread.start()
 
-        pool = ThreadPoolExecutor(max_workers=self.jobs)
-        futures: dict[Future, object] = {pool.submit(one, t): t for t in pending}
-        waiting = set(futures)
+        def trial_thread(trial, domain: int) -> None:
+            try:
+                summary = self._one_trial(trial, domain)
+            except (OSError, SgiSimError) as exc:  # reported as this trial's failure
+                summary = {'outcome': 'failed', 'failed_step': 'sim_campaign',
+                           'failure': f'{type(exc).__name__}: {exc}'}
+            events.put(('trial', trial, summary, domain))
+
+        def fail_trial(trial, why: str) -> None:
+            self.failed.append(trial.trial_id)
+            self.say(f'[{progress()}] {trial.trial_id} FAILED: {why}')
+
         try:
-            while waiting:
-                completed, waiting = wait(waiting, timeout=HEARTBEAT_S,
-                                          return_when=FIRST_COMPLETED)
-                for future in completed:
-                    trial, summary = futures[future], future.result()
+            while True:
+                while busy < self.jobs and not self._stopping.is_set():
+                    bed = next((b for b in self.beds if b.state == 'queued'), None)
+                    if bed is not None:
+                        bed.state, bed.started = 'pouring', self.clock()
+                        self.say(f'{bed.label}: pouring (one core; progress every '
+                                 f'{POUR_PROGRESS_S:.0f} s)')
+                        start(self.pour_bed, bed, events)
+                        busy += 1
+                        continue
+                    trial = next((t for t in waiting if (b := bed_of(t)) is None
+                                  or b.state == 'ready'), None)
+                    if trial is None:
+                        break
+                    waiting.remove(trial)
+                    start(trial_thread, trial, domains.pop())
+                    busy += 1
+                for trial in [t for t in waiting if (b := bed_of(t)) is not None
+                              and b.state == 'failed']:
+                    waiting.remove(trial)
+                    fail_trial(trial, f'its {bed_of(trial).label} could not be poured')
+                if busy == 0:
+                    break
+                try:
+                    event = events.get(timeout=HEARTBEAT_S)
+                except queue.Empty:
+                    with self._lock:
+                        now = self.clock()
+                        names = [f'{tid} {now - r.started:.0f} s'
+                                 for tid, r in self.running.items()]
+                    names += [f'{b.label} {now - b.started:.0f} s' for b in self.beds
+                              if b.state == 'pouring']
+                    self.say(f'[{progress()}] running: {", ".join(names) or "starting"}')
+                    continue
+                kind = event[0]
+                if kind == 'progress':
+                    _kind, job, info = event
+                    job.eta_s, job.eta_at = info.eta_s, self.clock()
+                    self.say(f'{job.label}: {info.text()}')
+                elif kind == 'bed':
+                    _kind, job, record = event
+                    busy -= 1
+                    job.proc = None
+                    job.wall_s = self.clock() - job.started
+                    if record is None:
+                        job.state = 'failed'
+                        if not self._stopping.is_set():
+                            self.say(f'{job.label}: FAILED: {job.failure}')
+                        continue
+                    job.state = 'ready'
+                    eta.pour_s.append(job.wall_s)
+                    self.beds_span_s = self.clock() - session_start
+                    self.say(f'{job.label}: ready, {record["n_grains"]} grains, phi_2d '
+                             f'{record["phi_2d"]}, poured in {job.wall_s:.0f} s wall '
+                             f'({record["prep_sim_s"]} s simulated) ({record["path"]})')
+                else:
+                    _kind, trial, summary, domain = event
+                    busy -= 1
+                    domains.append(domain)
                     if summary.get('outcome') == 'ok':
                         finished += 1
+                        eta.trial_s.append(summary['sim_campaign']['wall_s'])
                         self.say(f'[{progress()}] {trial.trial_id} ok: rotation '
                                  f'{_fmt(summary.get("rotation_deg"))} deg, trial wall '
                                  f'{summary["sim_campaign"]["wall_s"]} s')
                     elif summary.get('outcome') == 'failed':
+                        if 'sim_campaign' in summary:
+                            eta.trial_s.append(summary['sim_campaign']['wall_s'])
                         self.failed.append(trial.trial_id)
                         self.say(f'[{progress()}] {trial.trial_id} FAILED at '
                                  f'{summary.get("failed_step")}: {summary.get("failure")} '
                                  f'(kept in {self.out / FAILED_DIR})')
-                if not completed and waiting:
-                    with self._lock:
-                        now = time.monotonic()
-                        busy = ', '.join(f'{tid} {now - r.started:.0f} s'
-                                         for tid, r in self.running.items())
-                    self.say(f'[{progress()}] running: {busy or "starting"}')
         except KeyboardInterrupt:
-            # Workers block in proc.wait(): end the trials first, or shutdown never returns.
+            # Workers block in proc.wait(): end the trials and pours first.
             self.stop()
             raise
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-        return not self.failed
+            for thread in threads:
+                thread.join()
+        return not self.failed and not waiting
 
 
 def _fmt(value: object, digits: int = 1) -> str:
@@ -641,17 +910,23 @@ def main(argv: list[str] | None = None) -> int:
         f'{campaign.sim.plant}, {min(ns.jobs, max(len(pending), 1))} in parallel; in {out}')
     started = time.monotonic()
     runner = CampaignRun(campaign, out, ns.jobs, say)
+    try:
+        beds = bed_jobs(campaign, pending)
+    except SgiSimError as exc:
+        print(f'sim_campaign: {exc}', file=sys.stderr)
+        return 2
+    to_pour = [b.label for b in beds if b.state == 'queued']
+    if to_pour:
+        say(f'beds to pour: {", ".join(to_pour)} (one core each, next to the trials of the '
+            'beds already ready)')
 
     def on_term(_signum: int, _frame: object) -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
     try:
-        seeds, walled_seeds = bed_seeds_needed(campaign, pending)
-        bed_wall = prepare_beds(campaign, seeds, say)
-        bed_wall += prepare_beds(campaign, walled_seeds, say, walls=True)
         trials_started = time.monotonic()
-        runner.run(pending, len(trials), done_before)
+        runner.run(pending, len(trials), done_before, beds)
     except SimCampaignError as exc:
         print(f'sim_campaign: {exc}', file=sys.stderr)
         return 2
@@ -661,8 +936,13 @@ def main(argv: list[str] | None = None) -> int:
         say(f'run the same command with --resume to continue ({out})')
         return 130
     trials_wall = time.monotonic() - trials_started
+    bed_wall = runner.beds_span_s
+    poured = [b for b in beds if b.wall_s > 0.0]
     say(f'trials: {len(pending) - len(runner.failed)} run in {trials_wall:.1f} s wall '
-        f'({ns.jobs} job(s)); beds {bed_wall:.1f} s; total {time.monotonic() - started:.1f} s'
+        f'({ns.jobs} job(s)); beds: {len(poured)} poured'
+        + (f' ({", ".join(f"{b.wall_s:.0f}" for b in poured)} s each), the last ready '
+           f'{bed_wall:.1f} s after the start' if poured else '')
+        + f'; total {time.monotonic() - started:.1f} s'
         + (f'; {runner.invalid_reruns} invalid trial(s) run again (in {INVALID_DIR}/)'
            if runner.invalid_reruns else ''))
     log_session(out, {'utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
@@ -670,7 +950,8 @@ def main(argv: list[str] | None = None) -> int:
                       'trials_failed': len(runner.failed),
                       'invalid_reruns': runner.invalid_reruns, 'beds_wall_s': round(bed_wall, 1),
                       'trials_wall_s': round(trials_wall, 1),
-                      'bed_seeds': sorted(set(seeds) | set(walled_seeds))})
+                      'bed_seeds': sorted({b.seed for b in beds}),
+                      'beds_poured_s': [round(b.wall_s, 1) for b in poured]})
     if not (out / BAGS_DIR).is_dir():
         say(f'no trial has finished yet: no report (see {out / FAILED_DIR})')
     elif not ns.no_report:
