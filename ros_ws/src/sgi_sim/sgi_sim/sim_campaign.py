@@ -15,9 +15,14 @@ and the trial runner as separate processes on sim time) with its OWN
 ``ROS_DOMAIN_ID`` (one per job slot) and DDS on LOCALHOST, so parallel trials never see each
 other; up to ``--jobs`` run at once.
 
-Order: the beds every pending trial needs are prepared (or found in the cache) first and
-timed separately; then the trials; then ``sgi_analysis`` on the campaign's bag
-folder, a summary table, and where the bags and the report are.
+Order: the beds the pending trials need and that are not cached are poured, one
+``prepare_bed`` process (one core) per bed, up to ``--jobs`` at once, each printing a progress
+line every POUR_PROGRESS_S (prefixed by its seed); a bed's trials start as soon as it is
+ready, while other beds still pour (a slot that frees goes to the next pour first, else to the
+next trial whose bed is ready). Progress: ``[n/N, ETA ...]`` on every finished trial and every
+HEARTBEAT_S, the ETA a list schedule of the measured durations (``SessionEta``; none before
+the first trial). Then ``sgi_analysis`` on the campaign's bag folder, a summary table, and
+where the bags and the report are. A pour's stderr is kept in ``beds/``.
 
 Directory layout (resumable; the plan / finished-trial rules are the ``sgi_release.campaign``
 core's: a trial is finished only when ``trials/<trial_id>.json`` exists and says ``outcome:
@@ -32,6 +37,7 @@ ok``)::
                              bag: never in the report; the trial is run again at once, at
                              most MAX_INVALID_RERUNS times, then it counts as failed)
     report/                  tables, figures, summary.md of the analysis
+    beds/                    each pour's prepare_bed log (the beds are in the bed cache)
 
 Exit codes: 0 every trial finished and the report was written, 1 some trial failed (the
 others are kept; ``--resume`` re-runs the failed ones), 2 bad campaign file or arguments,
