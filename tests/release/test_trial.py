@@ -408,3 +408,36 @@ def test_the_imu_silence_rule_against_the_bridge():
     assert problem.startswith('controller imu_silence_timeout_s=0.1 s must exceed')
     assert silence_rule_problem(0.31, 0.3, 0.01) is not None   # equal is not enough
     assert 'cannot check' in silence_rule_problem(None, 0.3, 0.01)
+
+
+def test_mode_on_starts_the_bag_arms_and_inflates_a_fixed_time_before_the_release():
+    """The paper's ON: the bladder inflates for on_inflate_s of IMU stamps after the board
+    reports the pump on, then the release; the summary says when the pump came on."""
+    condition = TrialCondition(mode='on')
+    trial, actions, clock = run_to_release(condition=condition,
+                                           config=TrialConfig(on_inflate_s=0.25))
+    assert trial.step is Step.INFLATE
+    assert actions.calls == ['check_boards', 'calibrate', 'start_bag', 'write_metadata', 'arm']
+    t_on = 999.0
+    trial.on_pump_duty(0.0, t_on - 0.1)  # an off report does not start the inflation
+    assert trial.pump_on_at_s is None
+    trial.on_pump_duty(1.0, t_on)
+    trial.on_pump_duty(1.0, t_on + 0.05)  # later reports do not move the pump-on instant
+    for k in range(124):  # samples up to 0.248 s after the pump came on: still inflating
+        trial.on_imu(t_on + 0.002 * k, 0.0)
+    assert trial.step is Step.INFLATE and 'release' not in actions.calls
+    trial.on_imu(t_on + 0.25, 0.0)
+    assert 'release' in actions.calls and trial.step is Step.WAIT_REST
+    feed_profile(trial, clock)
+    assert trial.step is Step.DONE, (trial.failed_step, trial.failure)
+    assert trial.summary.pump_on_s == pytest.approx(t_on - RELEASE_NS * 1e-9)
+
+
+def test_mode_on_fails_when_the_board_never_reports_the_pump_on():
+    trial, actions, clock = run_to_release(condition=TrialCondition(mode='on'))
+    assert trial.step is Step.INFLATE
+    clock.now += trial.config.step_timeout_s + trial.config.on_inflate_s + 0.01
+    trial.on_tick()
+    assert trial.failed_step is Step.INFLATE
+    assert 'did not report the pump on' in trial.failure
+    assert 'release' not in actions.calls and 'disarm' in actions.calls

@@ -308,3 +308,36 @@ def test_lockstep_gate_waits_for_the_pump_commands_an_ack_counts():
         gate.pump_command()
     gate.ack(7, pump_commands=3)
     assert gate.complete
+
+
+class CountingPlant(ScriptedPlant):
+    """The scripted plant, counting how often it is advanced."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.advances = 0
+
+    def advance(self, dt_s: float):
+        self.advances += 1
+        return super().advance(dt_s)
+
+
+def test_hold_after_inflates_a_held_bladder_then_holds_again():
+    """Mode on: the pump before the release grows the bladder (the plant is advanced with the
+    intruder hanging) until it is full; then the plant rests until the release."""
+    inner = CountingPlant()
+    plant = HoldAfter(inner, 0.5)
+    plant.advance(0.002)
+    assert inner.advances == 0
+    plant.set_pump(1.0)
+    radii = [plant.advance(0.002).bladder_radius_m for _ in range(100)]  # 0.2 s
+    full = radii[-1]
+    # The paper's bubble fills in 0.1 s at duty 1: full by then, not advanced after.
+    assert radii[0] < full and radii[60] == full and full == pytest.approx(7e-3)
+    assert 50 <= inner.advances <= 60
+    state = plant.advance(0.002)
+    assert state.omega_rad_s == 0.0 and state.t_s == pytest.approx(0.204)
+    held_advances = inner.advances
+    plant.release()
+    assert plant.advance(0.002).bladder_radius_m == full
+    assert inner.advances == held_advances + 1

@@ -11,3 +11,4 @@ calibrate_timeout_s: 10.0   # one gyro calibration call, s
 calibrate_max_attempts: 5   # calibrations tried while the intruder is "moving"
 calibrate_retry_s: 0.5      # pause between them, s
 bag_tail_s: 0.5             # keep recording this far past the rest (IMU stamps), s
+on_inflate_s: 0.25          # mode on: pump on this long before the release (IMU stamps), s

@@ -49,6 +49,7 @@ class TrialSummary:
     rotation_deg: float | None = None
     peak_omega_dps: float | None = None
     t0_s: float | None = None
+    pump_on_s: float | None = None  # mode on: the board reported the pump on (< 0: before)
     trigger_source: str | None = None
     trigger_agrees: bool | None = None
     settled: bool | None = None

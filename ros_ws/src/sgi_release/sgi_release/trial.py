@@ -5,6 +5,16 @@ Steps, in order::
     check_boards -> calibrate_gyro (retried while "moving", bounded) -> arm_controller
     -> start_bag -> release -> wait_at_rest -> write_summary -> disarm -> stop_bag -> done
 
+Mode ``on`` (the bladder inflated from the beginning, as the paper's ON): the arm switches
+the pump on, so the bag starts first and the bladder inflates for a fixed time before the
+release, the same at every trial::
+
+    ... calibrate_gyro -> start_bag -> arm_controller -> inflate_bladder -> release ...
+
+``inflate_bladder`` ends at the first IMU sample stamped ``TrialConfig.on_inflate_s`` after
+the board reported the pump on (:meth:`Trial.on_pump_duty`); the summary's ``pump_on_s`` is
+that report's time from the release.
+
 The machine never blocks: each step calls one :class:`Actions` method with a ``done``
 callback and returns; the caller (the runner node: service-future callbacks; a unit test: a
 fake) later calls ``done(ok, message)``. :meth:`Trial.on_tick` enforces every step's
@@ -36,7 +46,7 @@ from enum import StrEnum
 import math
 from typing import Protocol
 
-from sgi_common.condition import ConditionError, Placement, TrialCondition
+from sgi_common.condition import ConditionError, Mode, Placement, TrialCondition
 from sgi_common.records import RecordError, ReleaseReply, condition_record
 
 from sgi_release.errors import TrialConfigError, TrialStateError
@@ -55,6 +65,7 @@ class Step(StrEnum):
     CALIBRATE = 'calibrate_gyro'
     ARM = 'arm_controller'
     START_BAG = 'start_bag'
+    INFLATE = 'inflate_bladder'
     RELEASE = 'release'
     WAIT_REST = 'wait_at_rest'
     WRITE_SUMMARY = 'write_summary'
@@ -67,7 +78,8 @@ class Step(StrEnum):
 FINAL_STEPS = (Step.DONE, Step.FAILED)
 # Steps during which the controller is armed for this trial: a fault seen then spoils it
 # (during ARM only once the caller knows the arm's own disarm has cleared an older fault).
-ARMED_STEPS = (Step.ARM, Step.START_BAG, Step.RELEASE, Step.WAIT_REST, Step.WRITE_SUMMARY)
+ARMED_STEPS = (Step.ARM, Step.START_BAG, Step.INFLATE, Step.RELEASE, Step.WAIT_REST,
+               Step.WRITE_SUMMARY)
 
 
 def _finite(name: str, value: float, low: float, high: float) -> float:
@@ -139,6 +151,9 @@ class TrialConfig:
     calibrate_retry_s: float = 0.5     # pause between tries
     bag_tail_s: float = 0.5            # keep the bag open until the IMU stream is this far
                                        # past the end of the trial (recorders lag under load)
+    on_inflate_s: float = 0.25         # mode on: the pump runs this long before the release
+                                       # (IMU stamps from the board's pump-on report; the
+                                       # paper's bubble fills in 0.1 s at duty 1)
 
     def validate(self) -> TrialConfig:
         _finite('settle_omega_dps', self.settle_omega_dps, 0.0, 2000.0)
@@ -155,6 +170,7 @@ class TrialConfig:
         if not (isinstance(self.bag_tail_s, (int, float)) and math.isfinite(self.bag_tail_s)
                 and 0.0 <= self.bag_tail_s <= 60.0):
             raise TrialConfigError(f'bag_tail_s must be in [0, 60] s, got {self.bag_tail_s!r}')
+        _finite('on_inflate_s', self.on_inflate_s, 0.0, 10.0)
         if isinstance(self.calibrate_max_attempts, bool) or not isinstance(
                 self.calibrate_max_attempts, int) or not 1 <= self.calibrate_max_attempts <= 100:
             raise TrialConfigError(
@@ -233,6 +249,9 @@ class Trial:
         self._tail: tuple[float, float] | None = None  # (IMU stamp to reach, clock deadline)
         self.invalid_reasons: list[str] = []
         self.controller_faults: list[dict] = []  # {'fault', 'stamp_ns', 't_s'} per fault
+        #: Node-clock s when the board first reported the pump on after the arm (mode on).
+        self.pump_on_at_s: float | None = None
+        self._inflate_deadline_s: float | None = None
 
     # Public events -------------------------------------------------------------------------
     @property
@@ -289,6 +308,11 @@ class Trial:
             self._settled = False
             self._enter(Step.WRITE_SUMMARY)
             return
+        if self.step is Step.INFLATE and now >= self._inflate_deadline_s:
+            self._fail(Step.INFLATE, 'the board did not report the pump on' if
+                       self.pump_on_at_s is None else
+                       f'no IMU sample {self.config.on_inflate_s:g} s after the pump came on')
+            return
         wait = self._wait
         if wait is not None and now >= wait.deadline_s:
             self._result(wait.step, wait.token, False,
@@ -299,6 +323,10 @@ class Trial:
         if self._tail is not None and stamp_s >= self._tail[0]:
             self._end_tail()
             return
+        if self.step is Step.INFLATE and self.pump_on_at_s is not None \
+                and stamp_s >= self.pump_on_at_s + self.config.on_inflate_s:
+            self._enter(Step.RELEASE)
+            return
         if self.step not in (Step.RELEASE, Step.WAIT_REST):
             return
         if not math.isfinite(omega_z_rad_s) or (self._stamps_s and stamp_s <= self._stamps_s[-1]):
@@ -307,6 +335,13 @@ class Trial:
         self._omega.append(omega_z_rad_s)
         if self.step is Step.WAIT_REST:
             self._detect_rest(stamp_s, omega_z_rad_s)
+
+    def on_pump_duty(self, duty: float, stamp_s: float) -> None:
+        """The board's pump duty report (``pump/duty``) received at node time ``stamp_s``.
+        Mode on: the first nonzero one after the arm starts the inflation before release."""
+        if self.step in (Step.ARM, Step.INFLATE) and self.pump_on_at_s is None \
+                and self.condition.mode is Mode.ON and math.isfinite(duty) and duty > 0.0:
+            self.pump_on_at_s = stamp_s
 
     def on_battery(self, voltage_v: float) -> None:
         if math.isfinite(voltage_v):
@@ -324,7 +359,7 @@ class Trial:
         the disarm), once per fault name: a latched record of an earlier trial changes
         nothing. The trial then ends ``invalid``, the reason naming the fault and its time.
         """
-        if self.step not in ARMED_STEPS or not isinstance(fault, str) or not fault:
+        if not self._armed_now() or not isinstance(fault, str) or not fault:
             return
         if any(f['fault'] == fault for f in self.controller_faults):
             return
@@ -342,6 +377,22 @@ class Trial:
             self.invalid_reasons.append(reason)
             if self.step is Step.DONE:
                 self.summary = self._build_summary()
+
+    @property
+    def release_status_since_s(self) -> float | None:
+        """Node-clock s from which a release-node status counts for this release: mode on,
+        the arm (the bag is open by then, and the status that clears the release may come
+        while the bladder inflates: the release then follows the inflation at once); else
+        None (from the release request)."""
+        if self.condition.mode is not Mode.ON:
+            return None
+        return next((t for t, step in reversed(self.history) if step is Step.ARM), None)
+
+    def _armed_now(self) -> bool:
+        # Mode on starts the bag before the arm (the inflation is timed against the release).
+        if self.step is Step.START_BAG and self.condition.mode is Mode.ON:
+            return False
+        return self.step in ARMED_STEPS
 
     @property
     def outcome(self) -> str:
@@ -380,6 +431,11 @@ class Trial:
             for t, w in zip(self._stamps_s, self._omega, strict=True):
                 if t >= release_s:
                     self._detect_rest(t, w)
+            return
+        if step is Step.INFLATE:
+            # Ends at an IMU sample on_inflate_s past the pump-on report (on_imu).
+            self._inflate_deadline_s = (self._clock_s() + self.config.step_timeout_s
+                                        + self.config.on_inflate_s)
             return
         if step is Step.WRITE_SUMMARY:
             self.summary = self._build_summary()
@@ -462,6 +518,12 @@ class Trial:
             Step.ARM: Step.START_BAG, Step.START_BAG: Step.RELEASE,
             Step.RELEASE: Step.WAIT_REST, Step.WRITE_SUMMARY: Step.DISARM,
             Step.DISARM: Step.STOP_BAG, Step.STOP_BAG: Step.DONE}
+        if self.condition.mode is Mode.ON:
+            # The arm switches the pump on: bag first, then arm, inflate for a fixed time,
+            # release. The bladder is as inflated at every release, and the bag has the
+            # pump-on.
+            following.update({Step.CALIBRATE: Step.START_BAG, Step.START_BAG: Step.ARM,
+                              Step.ARM: Step.INFLATE})
         self._enter(following[step])
 
     def _parse_release(self, message: str) -> str | None:
@@ -540,6 +602,8 @@ class Trial:
             battery_end_v=self._battery_v, cleanup_errors=self.cleanup_errors,
             invalid_reasons=list(self.invalid_reasons),
             controller_faults=[dict(f) for f in self.controller_faults])
+        if self.pump_on_at_s is not None and self.release_stamp_ns is not None:
+            summary.pump_on_s = self.pump_on_at_s - self.release_stamp_ns * 1e-9
         if self.release_stamp_ns is not None:
             rotation, peak, used, gaps = motion_summary(
                 self._stamps_s, self._omega, self.release_stamp_ns * 1e-9)

@@ -32,6 +32,8 @@ CONFIG_FLAGS = (
     ('--calibrate-attempts', 'calibrate_max_attempts', int, 'gyro calibrations tried while '
      'the intruder is moving'),
     ('--calibrate-retry-s', 'calibrate_retry_s', float, 'pause between calibrations, s'),
+    ('--on-inflate-s', 'on_inflate_s', float, 'mode on: the pump runs this long (IMU stamps '
+     'from its on report) before the release, s'),
 )
 
 

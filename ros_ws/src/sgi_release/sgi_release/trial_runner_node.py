@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 import functools
+import math
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -45,7 +46,7 @@ from sgi_common.records import (
 )
 from sgi_common.ros.draining import create_draining_subscription
 from sgi_common.ros.qos import topic_profile
-from std_msgs.msg import String
+from std_msgs.msg import Float32, String
 from std_srvs.srv import Trigger
 
 from sgi_release.summary import TrialSummary, write_summary_json
@@ -94,6 +95,8 @@ class TrialRunnerNode(Node):
         self._interrupted = False
         self._release_hears_imu_s: float | None = None
         self._pending_release: tuple[Done, float] | None = None
+        # Stamp (node clock, s) of the newest release-node status that would not refuse.
+        self._release_clear_at_s = -math.inf
         self._pending_metadata: dict[str, Done] = {}
         self._imu_since_bag: int | None = None  # IMU messages we got while the bag is open
         self._recorder_messages = 0
@@ -140,6 +143,7 @@ class TrialRunnerNode(Node):
         # Raw: the two fields are read from the CDR bytes (see imu_stamp_and_omega_z).
         subscribe(Imu, topics.IMU, self._on_imu, IMU_SUB_DEPTH, raw=True)
         subscribe(BatteryState, topics.BATTERY, self._on_battery)
+        subscribe(Float32, topics.PUMP_DUTY, self._on_pump_duty)
         subscribe(String, topics.CONTROLLER_TRIGGER, self._on_trigger)
         subscribe(String, topics.AUTONOMOUS_TRIGGERED, self._on_device_trigger)
         subscribe(String, topics.RECORDER_STATUS, self._on_recorder_status)
@@ -209,6 +213,9 @@ class TrialRunnerNode(Node):
     def _on_battery(self, msg: BatteryState) -> None:
         self.trial.on_battery(float(msg.voltage))
 
+    def _on_pump_duty(self, msg: Float32) -> None:
+        self.trial.on_pump_duty(float(msg.data), self._now_s())
+
     def _on_trigger(self, msg: String) -> None:
         try:
             record = ControllerTrigger.from_json(msg.data)
@@ -272,6 +279,8 @@ class TrialRunnerNode(Node):
             if 'IMU silent' not in refusing:
                 self._release_hears_imu_s = self._now_s()
             stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if not refusing:
+                self._release_clear_at_s = max(self._release_clear_at_s, stamp_s)
             if self._pending_release is not None and not refusing \
                     and stamp_s >= self._pending_release[1]:
                 done, _ = self._pending_release
@@ -439,7 +448,11 @@ class TrialRunnerNode(Node):
         self._trigger('recorder/start', started)
 
     def release(self, done: Done) -> None:
-        self._pending_release = (done, self._now_s())
+        since = self.trial.release_status_since_s
+        if since is not None and self._release_clear_at_s >= since:
+            self._trigger('magnet/release', done)  # cleared while the bladder inflated
+            return
+        self._pending_release = (done, self._now_s() if since is None else since)
 
     def _poll_release(self) -> None:
         done, since = self._pending_release

@@ -60,17 +60,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--seed', type=int, default=0, help='IMU noise seed')
     p.add_argument('--output-dir', type=Path, default=Path('runs/sim'),
                    help='bags/, logs/ and the summary JSON go here')
-    p.add_argument('--imu-silence-timeout-s', type=float, default=1.0,
-                   help="controller's IMU silence timeout, s of SIM time (lab default 0.1). "
-                        'On sim time the controller reads /clock and imu/data_raw on two topics '
-                        'whose delivery order is not tied: on a loaded machine the clock it has '
-                        'seen can run more than 0.1 s past the last sample it has processed, '
-                        'which is no silence of the intruder; a stalled sim still trips 1 s')
-    p.add_argument('--max-inflation-s', type=float, default=30.0,
-                   help="controller's bladder protection, s of SIM time of pump-on (lab 2 s). "
-                        'Mode on pumps from the arm, and the sim time between the arm and the '
-                        'release depends on how fast the runner steps go against the lockstep '
-                        'clock, so 2 s could expire before the release')
+    p.add_argument('--imu-silence-timeout-s', type=float, default=None,
+                   help="controller's IMU silence timeout, s of SIM time (default: the "
+                        "controller's own, the lab's 0.1 s; the lockstep sends /clock past a "
+                        'sample only after the controller acknowledged it, so its clock cannot '
+                        'run ahead of its samples)')
+    p.add_argument('--max-inflation-s', type=float, default=None,
+                   help="controller's bladder protection, s of SIM time of pump-on (default: "
+                        "the controller's own, the lab's 2 s; mode on inflates for the trial's "
+                        'on_inflate_s before the release)')
     p.add_argument('--timeout-s', type=float, default=3600.0,
                    help='wall seconds before the whole run is abandoned')
     return p
@@ -129,6 +127,16 @@ def sim_node_params(ns: argparse.Namespace) -> dict:
         'lockstep_wait_for_acker': True}
 
 
+def controller_params(ns: argparse.Namespace, sim_time: dict) -> dict:
+    """controller_node's parameters: the lab's defaults unless the command line sets them."""
+    params = {**sim_time, 'placement': ns.placement, 'bridge_node': 'sim_node'}
+    if ns.imu_silence_timeout_s is not None:
+        params['imu_silence_timeout_s'] = ns.imu_silence_timeout_s
+    if ns.max_inflation_s is not None:
+        params['max_inflation_s'] = ns.max_inflation_s
+    return params
+
+
 def trial_runner_args(ns: argparse.Namespace, out: Path) -> list[str]:
     """The trial runner's arguments: the condition (its metadata in the bag) and settings."""
     args = ['--ballast', str(ns.ballast), '--mode', ns.mode,
@@ -178,10 +186,8 @@ def main(argv: list[str] | None = None) -> int:
             sim.wait_for_output(re.escape('sim_node ready'), ns.timeout_s)
         except ProcessError as error:
             raise RuntimeError(f'{error.args[0].splitlines()[0]}; see {sim.log_path}') from None
-        start('controller_node', ros_argv('sgi_control', 'controller_node', {
-            **sim_time, 'placement': ns.placement, 'bridge_node': 'sim_node',
-            'imu_silence_timeout_s': ns.imu_silence_timeout_s,
-            'max_inflation_s': ns.max_inflation_s}))
+        start('controller_node', ros_argv('sgi_control', 'controller_node',
+                                          controller_params(ns, sim_time)))
         start('recorder_node', ros_argv(
             'sgi_recording', 'recorder_node', {**sim_time, 'output_dir': str(out / 'bags'),
                                              'topics': RECORDED_TOPICS}))

@@ -260,8 +260,11 @@ class HoldAfter:
 
     Before the release the intruder hangs in the magnet over a prepared bed at rest: the
     wrapped plant is not advanced (time passes, the state is the held one), so a DEM bed
-    costs nothing while the gyro is calibrated. The paper's intruder stops within ~0.6 s;
-    past ``duration_s`` the plant is no longer advanced, the pose is held and rates read 0.
+    costs nothing while the gyro is calibrated - except while the pump inflates the bladder
+    (mode on): then the plant is advanced, the intruder held, until an advance leaves the
+    bladder's radius unchanged (full, or stalled against the grains). The paper's intruder
+    stops within ~0.6 s; past ``duration_s`` the plant is no longer advanced, the pose is
+    held and rates read 0.
     """
 
     def __init__(self, plant: Plant, duration_s: float) -> None:
@@ -273,6 +276,7 @@ class HoldAfter:
         self._t_release: float | None = None
         self._held: PlantState | None = None
         self._waiting_s = 0.0
+        self._inflating = False  # pump on before the release, the bladder still changing
 
     @property
     def frozen(self) -> bool:
@@ -285,6 +289,7 @@ class HoldAfter:
 
     def set_pump(self, duty: float) -> None:
         self.inner.set_pump(duty)
+        self._inflating = self._t_release is None and check_duty(duty) > 0.0
         if self._held is not None:
             self._held = replace(self._held, pump_duty=check_duty(duty))
 
@@ -292,6 +297,11 @@ class HoldAfter:
         if self._held is not None:
             self._held = replace(self._held, t_s=self._held.t_s + dt_s)
             return self._held
+        if self._t_release is None and self._inflating:
+            before = self.inner.state().bladder_radius_m
+            state = self.inner.advance(dt_s)
+            self._inflating = state.bladder_radius_m != before
+            return replace(state, t_s=state.t_s + self._waiting_s)
         if self._t_release is None:
             self._waiting_s += dt_s
             return replace(self.inner.state(), t_s=self.inner.state().t_s + self._waiting_s)
