@@ -43,6 +43,7 @@
     dem.bed_seed: 0
     dem.scene_file: ''
     dem.side_wall: none
+    dem.threads: 1
     dem.side_wall_gap_m: 0.01
     http.token_file: ''
     diagnostics_period_s: 1.0

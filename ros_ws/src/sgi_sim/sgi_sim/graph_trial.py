@@ -58,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--physics-duration-s', type=float, default=0.8,
                    help='sim seconds of physics after the release (then at rest)')
     p.add_argument('--seed', type=int, default=0, help='IMU noise seed')
+    p.add_argument('--threads', type=int, default=1,
+                   help="the DEM engine's numba threads (sim_node dem.threads; results are "
+                        'bit-identical for any count)')
     p.add_argument('--output-dir', type=Path, default=Path('runs/sim'),
                    help='bags/, logs/ and the summary JSON go here')
     p.add_argument('--imu-silence-timeout-s', type=float, default=None,
@@ -122,6 +125,7 @@ def sim_node_params(ns: argparse.Namespace) -> dict:
         'dem.side_wall': ns.side_wall or SideWall.NONE.value,
         'dem.side_wall_gap_m': ns.side_wall_gap_m,
         'physics_duration_s': ns.physics_duration_s, 'seed': ns.seed,
+        'dem.threads': ns.threads,
         # No sample before the controller's ack publisher is seen: otherwise a sim that
         # has not discovered it yet free-runs, and a loaded controller misses the crossing.
         'lockstep_wait_for_acker': True}

@@ -177,13 +177,14 @@ class DemPlant:
     @classmethod
     def from_settings(cls, ballast: int, bed_seed: int, scene_file: str = '',
                       log=None, side_wall: SideWall | str | None = None,
-                      side_wall_gap_m: float = 0.01) -> DemPlant:
+                      side_wall_gap_m: float = 0.01, threads: int = 1) -> DemPlant:
         """Build the SimTrial (bed from the cache, or prepared and cached now: slow once).
 
         ``side_wall`` none/None (periodic region, released at its centre) or left/right: a
         walled region (its own bed), the intruder released ``side_wall_gap_m`` (m, rim to
         wall) from that wall, the bladder on the side away from it
-        (:func:`sgi_dem.trial.scene_for`).
+        (:func:`sgi_dem.trial.scene_for`). ``threads``: the engine's numba threads (results
+        are bit-identical for any count).
         """
         from sgi_dem.scene import SceneConfig, default_scene
         from sgi_dem.trial import SimTrial
@@ -197,7 +198,8 @@ class DemPlant:
         except ConditionError as exc:
             raise SimConfigError('dem.side_wall, dem.side_wall_gap_m',
                                  (side_wall, side_wall_gap_m), str(exc)) from exc
-        return cls(SimTrial(scene, condition, seed=int(bed_seed), log=log))
+        return cls(SimTrial(scene, condition, seed=int(bed_seed), log=log,
+                            threads=int(threads)))
 
     @property
     def release_x_region_m(self) -> float:

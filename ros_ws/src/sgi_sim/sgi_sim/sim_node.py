@@ -240,7 +240,8 @@ class SimNode(QuietEvents, Node):
             '(a bed not in the cache is prepared now: minutes)')
         self._dem = DemPlant.from_settings(p['dem.ballast'], p['dem.bed_seed'],
                                            p['dem.scene_file'], side_wall=side_wall,
-                                           side_wall_gap_m=p['dem.side_wall_gap_m'])
+                                           side_wall_gap_m=p['dem.side_wall_gap_m'],
+                                           threads=p['dem.threads'])
         return self._dem
 
     def _make_interlocks(self):

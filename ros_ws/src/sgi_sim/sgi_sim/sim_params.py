@@ -114,6 +114,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('dem.side_wall', 'none', 'none: periodic region, intruder at its centre; '
               'left/right: a vertical wall that side (walled region, bladder mirrored away '
               'from the wall; needs a walled bed)', choices=SIDE_WALLS, read_only=True),
+    ParamSpec('dem.threads', 1, "the DEM engine's numba threads (bit-identical results for any "
+              'count; 2 pays off on idle cores, trials side by side keep 1 each)', '', 1, 64,
+              read_only=True),
     ParamSpec('dem.side_wall_gap_m', 0.01, 'rim-to-wall gap at the release, m (with '
               'dem.side_wall left/right)', 'm', 0.0, GAP_MAX_M, max_exclusive=True,
               read_only=True),
