@@ -28,6 +28,7 @@ from .layout import (
     ContactLaw,
     Grains,
     NearBody,
+    NearWalls,
     Pairs,
     Settings,
     body_record,
@@ -286,7 +287,7 @@ class Engine:
         if old_pj.shape[0]:
             K.carry_history(old_start, old_pj, old_hist, pi, pj, hist)
         self._pi, self._pj, self._hist, self._pair_start = pi, pj, hist, start
-        self._inc_start, self._inc = K.build_incidence(self._n, pi, pj)
+        self._low_start, self._low = K.build_lower(self._n, pj)
         npairs = pi.shape[0]
         self._pconst = K.pair_constants(self._rad, self._mass, pi, pj)
         self._pout = np.zeros((npairs, PAIR_OUT))
@@ -304,6 +305,14 @@ class Engine:
             near = np.zeros(0, np.int64)
             slot = np.full(self._n, -1, np.int64)
         self._near, self._near_slot = near, slot
+        w = self.walls
+        wgrain, wslot = K.build_near_walls(self._pos, self._rad, self._skin, w.floor_y,
+                                           w.width, not w.periodic_x)
+        # a grain that is not near a wall does not touch it: no history (the side-wall
+        # columns of a periodic cell are never used)
+        self._hw[wslot < 0, :1 if w.periodic_x else 3] = 0.0
+        self._wall_near = NearWalls(grain=wgrain, slot=wslot,
+                                    out=np.zeros((wgrain.shape[0], 3, 4)))
         m = near.shape[0]
         self._nf = np.zeros((m, 2))
         self._ntq = np.zeros(m)
@@ -322,7 +331,7 @@ class Engine:
 
     def _pairs(self) -> Pairs:
         return Pairs(i=self._pi, j=self._pj, hist=self._hist, row_start=self._pair_start,
-                     inc_start=self._inc_start, inc=self._inc, const=self._pconst,
+                     low_start=self._low_start, low=self._low, const=self._pconst,
                      out=self._pout)
 
     def _near_body(self) -> NearBody:
@@ -332,9 +341,9 @@ class Engine:
                         bladder_fn=self._nfb)
 
     def _forces(self, update: bool):
-        return K.compute_forces(self._grains(), self._pairs(), self._near_body(), self._body,
-                                self._law, self._settings, update, False, self._partials,
-                                False)
+        return K.compute_forces(self._grains(), self._pairs(), self._near_body(),
+                                self._wall_near, self._body, self._law, self._settings,
+                                update, False, self._partials, False)
 
     def _compute_forces(self, update: bool) -> None:
         red = self._forces(update)
@@ -409,6 +418,7 @@ class Engine:
             samples = np.zeros((nmax, K.NSAMPLE))
             status, done, ns, who_i, who_j, value = K.run_steps(
                 remaining, every, self._grains(), self._pairs(), self._near_body(),
+                self._wall_near,
                 self._body, self._tal, self._law, self._settings, self._partials, samples,
                 parallel)
             if ns:

@@ -471,26 +471,100 @@ def body_walls(body, pose, law, settings, update):
 
 
 @njit(cache=True, error_model='numpy')
-def _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, partials):
-    """Chunk c of `grain_pass` (the same arithmetic whatever runs the chunks)."""
+def wall_pass(grains, walls, law, settings, update, partials):
+    """Grain-wall contacts (floor; side walls unless periodic) of the grains near a wall,
+    each wall's force into the grain's row of `walls.out`; chunk partials over the grain
+    pass's chunks (the near list ascends, so each chunk sums its grains in index order as
+    the grain pass did). On the calling thread: about one layer of grains."""
     n = grains.pos.shape[0]
     pos = grains.pos
     vel = grains.vel
     om = grains.omega
     rad = grains.radius
     mass = grains.mass
+    hw = grains.wall_hist
+    wgrain = walls.grain
+    wout = walls.out
+    nwall = 3 if settings.side_walls else 1
+    floor = settings.floor_y
+    width = settings.width
+    m = wgrain.shape[0]
+    q = 0
+    for c in range(NCHUNK):
+        b = ((c + 1) * n) // NCHUNK
+        s_pd = 0.0
+        s_pt = 0.0
+        s_et = 0.0
+        s_en = 0.0
+        ovmax = 0.0
+        ovarg = -1
+        while q < m and wgrain[q] < b:
+            i = wgrain[q]
+            r = rad[i]
+            for w in range(nwall):
+                if w == 0:
+                    nx = 0.0
+                    ny = 1.0
+                    gap = pos[i, 1] - floor
+                elif w == 1:
+                    nx = 1.0
+                    ny = 0.0
+                    gap = pos[i, 0]
+                else:
+                    nx = -1.0
+                    ny = 0.0
+                    gap = width - pos[i, 0]
+                delta = r - gap
+                if delta <= 0.0:
+                    hw[i, w] = 0.0
+                    for k in range(4):
+                        wout[q, w, k] = 0.0
+                    continue
+                fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vel[i, 0],
+                                                     vel[i, 1], r * om[i], r, mass[i],
+                                                     hw[i, w], law, update)
+                hw[i, w] = s
+                wout[q, w, 0] = fn * nx - ft * ny
+                wout[q, w, 1] = fn * ny + ft * nx
+                wout[q, w, 2] = -r * ft
+                wout[q, w, 3] = (r - 0.5 * delta) * fn
+                s_pd += pd
+                s_pt += pt
+                s_et += et
+                s_en += en
+                ov = delta / r
+                if ov > ovmax:
+                    ovmax = ov
+                    ovarg = i
+            q += 1
+        partials[c].damping_power = s_pd
+        partials[c].tangential_power = s_pt
+        partials[c].elastic_tangential = s_et
+        partials[c].elastic_normal = s_en
+        partials[c].overlap = ovmax
+        partials[c].overlap_arg = ovarg
+
+
+@njit(cache=True, error_model='numpy')
+def _grain_pass_chunk(c, grains, pairs, near, walls, law, settings, update, kick,
+                      partials):
+    """Chunk c of `grain_pass` (the same arithmetic whatever runs the chunks)."""
+    n = grains.pos.shape[0]
+    pos = grains.pos
+    vel = grains.vel
+    om = grains.omega
     inv_m = grains.inv_mass
     inv_i = grains.inv_inertia
     acc = grains.acc
     alpha = grains.alpha
     disp = grains.disp
-    hw = grains.wall_hist
     up = grains.plate_u
     kp = grains.plate_k
     cpl = grains.plate_c
     fprev = grains.force_prev
-    inc_start = pairs.inc_start
-    inc_pair = pairs.inc
+    low_start = pairs.low_start
+    low = pairs.low
+    row_start = pairs.row_start
     out = pairs.out
     near_slot = near.slot
     nf = near.force
@@ -500,20 +574,14 @@ def _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, parti
     half = 0.5 * dt
     gx = settings.gravity_x
     gy = settings.gravity_y
-    sidewalls = settings.side_walls
+    nwall = 3 if settings.side_walls else 1
+    wall_slot = walls.slot
+    wout = walls.out
     plate = settings.plate
-    floor = settings.floor_y
-    width = settings.width
     a = (c * n) // NCHUNK
     b = ((c + 1) * n) // NCHUNK
-    s_pd = 0.0
-    s_pt = 0.0
-    s_et = 0.0
-    s_en = 0.0
     s_pp = 0.0
     s_ep = 0.0
-    ovmax = 0.0
-    ovarg = -1
     dmax = 0.0
     bad = -1
     s_pw = 0.0
@@ -522,60 +590,33 @@ def _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, parti
         fy = 0.0
         tq = 0.0
         vir = 0.0
-        for e in range(inc_start[i], inc_start[i + 1]):
-            code = inc_pair[e]
-            p = code >> 1
-            if code & 1 == 0:           # i is the pair's first grain
-                fx += out[p, 0]
-                fy += out[p, 1]
-                tq += out[p, 2]
-                vir += out[p, 4]
-            else:
-                fx -= out[p, 0]
-                fy -= out[p, 1]
-                tq += out[p, 3]
-                vir += out[p, 5]
+        # ascending pair index: first the pairs (k, i), k < i (rows before i's), then i's own
+        # row (i, j), j > i, which is contiguous; no branch on the side per contact
+        for e in range(low_start[i], low_start[i + 1]):
+            p = low[e]
+            fx -= out[p, 0]
+            fy -= out[p, 1]
+            tq += out[p, 3]
+            vir += out[p, 5]
+        for p in range(row_start[i], row_start[i + 1]):
+            fx += out[p, 0]
+            fy += out[p, 1]
+            tq += out[p, 2]
+            vir += out[p, 4]
         q = near_slot[i]
         if q >= 0:
             fx += nf[q, 0]
             fy += nf[q, 1]
             tq += ntq[q]
             vir += nvir[q]
-        r = rad[i]
-        nwall = 3 if sidewalls else 1
-        for w in range(nwall):
-            if w == 0:
-                nx = 0.0
-                ny = 1.0
-                gap = pos[i, 1] - floor
-            elif w == 1:
-                nx = 1.0
-                ny = 0.0
-                gap = pos[i, 0]
-            else:
-                nx = -1.0
-                ny = 0.0
-                gap = width - pos[i, 0]
-            delta = r - gap
-            if delta <= 0.0:
-                hw[i, w] = 0.0
-                continue
-            fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vel[i, 0],
-                                                 vel[i, 1], r * om[i], r, mass[i],
-                                                 hw[i, w], law, update)
-            hw[i, w] = s
-            fx += fn * nx - ft * ny
-            fy += fn * ny + ft * nx
-            tq += -r * ft
-            vir += (r - 0.5 * delta) * fn
-            s_pd += pd
-            s_pt += pt
-            s_et += et
-            s_en += en
-            ov = delta / r
-            if ov > ovmax:
-                ovmax = ov
-                ovarg = i
+        # walls: the wall pass's rows (zero where not touching: adding them is exact)
+        q = wall_slot[i]
+        if q >= 0:
+            for w in range(nwall):
+                fx += wout[q, w, 0]
+                fy += wout[q, w, 1]
+                tq += wout[q, w, 2]
+                vir += wout[q, w, 3]
         # plate friction: a static spring anchored to the glass, capped at c/t * virial
         if plate > 0.0:
             vx = vel[i, 0]
@@ -637,12 +678,6 @@ def _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, parti
             tot = pos[i, 0] + pos[i, 1] + vel[i, 0] + vel[i, 1] + ax + ay + om[i] + al
             if not math.isfinite(tot):
                 bad = i
-    partials[c].damping_power = s_pd
-    partials[c].tangential_power = s_pt
-    partials[c].elastic_tangential = s_et
-    partials[c].elastic_normal = s_en
-    partials[c].overlap = ovmax
-    partials[c].overlap_arg = ovarg
     partials[c].plate_power = s_pp
     partials[c].elastic_plate = s_ep
     partials[c].disp = math.sqrt(dmax)
@@ -651,7 +686,7 @@ def _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, parti
 
 
 @njit(parallel=True, cache=True, error_model='numpy')
-def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
+def grain_pass(grains, pairs, near, walls, law, settings, update, kick, partials):
     """Per grain: sum its pairs (fixed order), intruder, walls, plate friction and gravity;
     new accelerations; the second half kick (if kick); checks; chunk partials.
 
@@ -659,14 +694,16 @@ def grain_pass(grains, pairs, near, law, settings, update, kick, partials):
     0.5 (F_n + F_n+1) . v_n+1/2 dt (+ torque), which is what velocity Verlet's kinetic
     energy change is to O(dt^3): force_prev keeps F_n."""
     for c in prange(NCHUNK):
-        _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, partials)
+        _grain_pass_chunk(c, grains, pairs, near, walls, law, settings, update, kick,
+                          partials)
 
 
 @njit(cache=True, error_model='numpy')
-def grain_pass_serial(grains, pairs, near, law, settings, update, kick, partials):
+def grain_pass_serial(grains, pairs, near, walls, law, settings, update, kick, partials):
     """`grain_pass` on the calling thread: the same chunks in chunk order."""
     for c in range(NCHUNK):
-        _grain_pass_chunk(c, grains, pairs, near, law, settings, update, kick, partials)
+        _grain_pass_chunk(c, grains, pairs, near, walls, law, settings, update, kick,
+                          partials)
 
 
 @njit(cache=True, error_model='numpy')
@@ -757,7 +794,7 @@ def body_energy(body, gx, gy):
 
 
 @njit(cache=True, error_model='numpy')
-def compute_forces(grains, pairs, near, body, law, settings, update, kick, partials,
+def compute_forces(grains, pairs, near, walls, body, law, settings, update, kick, partials,
                    parallel):
     """All forces at the current positions (velocities = half step when update), the body's
     contact force/torque, the grains' second half kick (if kick); returns `Reduced`.
@@ -768,6 +805,8 @@ def compute_forces(grains, pairs, near, body, law, settings, update, kick, parti
     pair_part = partials.pairs
     body_part = partials.body
     grain_part = partials.grains
+    wall_part = partials.walls
+    wall_pass(grains, walls, law, settings, update, wall_part)
     if parallel:
         pair_pass(grains, pairs, law, settings, update, pair_part)
     else:
@@ -802,9 +841,10 @@ def compute_forces(grains, pairs, near, body, law, settings, update, kick, parti
         bw_en = 0.0
         bw_ov = 0.0
     if parallel:
-        grain_pass(grains, pairs, near, law, settings, update, kick, grain_part)
+        grain_pass(grains, pairs, near, walls, law, settings, update, kick, grain_part)
     else:
-        grain_pass_serial(grains, pairs, near, law, settings, update, kick, grain_part)
+        grain_pass_serial(grains, pairs, near, walls, law, settings, update, kick,
+                          grain_part)
     # fixed-order reductions
     pi = pairs.i
     pj = pairs.j
@@ -825,13 +865,14 @@ def compute_forces(grains, pairs, near, body, law, settings, update, kick, parti
         cp = pair_part[c]
         cb = body_part[c]
         cg = grain_part[c]
+        cw = wall_part[c]
         pw += cg.contact_power
         if present and cb.bladder_overlap > blov:
             blov = cb.bladder_overlap
-        pd += cp.damping_power + cb.damping_power + cg.damping_power
-        pt += cp.tangential_power + cb.tangential_power + cg.tangential_power
-        et += cp.elastic_tangential + cb.elastic_tangential + cg.elastic_tangential
-        en += cp.elastic_normal + cb.elastic_normal + cg.elastic_normal
+        pd += cp.damping_power + cb.damping_power + cw.damping_power
+        pt += cp.tangential_power + cb.tangential_power + cw.tangential_power
+        et += cp.elastic_tangential + cb.elastic_tangential + cw.elastic_tangential
+        en += cp.elastic_normal + cb.elastic_normal + cw.elastic_normal
         pp += cg.plate_power
         ep += cg.elastic_plate
         if cp.overlap > ovmax:
@@ -843,9 +884,9 @@ def compute_forces(grains, pairs, near, body, law, settings, update, kick, parti
             ovmax = cb.overlap
             ov_i = int(cb.overlap_arg)
             ov_j = WHO_INTRUDER
-        if cg.overlap > ovmax:
-            ovmax = cg.overlap
-            ov_i = int(cg.overlap_arg)
+        if cw.overlap > ovmax:
+            ovmax = cw.overlap
+            ov_i = int(cw.overlap_arg)
             ov_j = WHO_WALL
         if cg.disp > dmax:
             dmax = cg.disp
@@ -918,7 +959,7 @@ def total_energy(grains, body, tally, settings):
 
 
 @njit(cache=True, error_model='numpy')
-def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, settings,
+def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, law, settings,
               partials, samples, parallel):
     """Advance up to n_steps with the synchronized velocity Verlet scheme.
 
@@ -991,8 +1032,8 @@ def run_steps(n_steps, output_every, grains, pairs, near, body, tally, law, sett
         et_old = t.elastic_tangential
         ep_old = t.elastic_plate
         en_old = t.elastic_normal
-        red = compute_forces(grains, pairs, near, body, law, settings, True, True, partials,
-                             parallel)
+        red = compute_forces(grains, pairs, near, walls, body, law, settings, True, True,
+                             partials, parallel)
         # body work rates use the half-step body velocity; add them before the kick
         if present and b.frozen == 0.0:
             b.vx += half * b.ax
@@ -1228,25 +1269,22 @@ def carry_history(old_start, old_pj, old_hist, new_pi, new_pj, new_hist):
 
 
 @njit(cache=True, error_model='numpy')
-def build_incidence(n, pi, pj):
-    """For each grain the pairs it belongs to, ascending pair index (CSR); each entry is
-    2 p + side (side 0: the grain is the pair's first, 1: its second), so the grain pass
-    needs no look-up of pairs.i."""
-    npairs = pi.shape[0]
+def build_lower(n, pj):
+    """For each grain j the pairs (i, j) where it is the second grain, ascending pair index
+    (CSR). With the pairs sorted by (i, j) these all come before j's own row, so a grain's
+    pairs in ascending index are: its lower list, then its row."""
+    npairs = pj.shape[0]
     start = np.zeros(n + 1, np.int64)
     for p in range(npairs):
-        start[pi[p] + 1] += 1
         start[pj[p] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
     fill = start[:-1].copy()
-    inc = np.empty(2 * npairs, np.int64)
+    low = np.empty(npairs, np.int64)
     for p in range(npairs):
-        inc[fill[pi[p]]] = 2 * p
-        fill[pi[p]] += 1
-        inc[fill[pj[p]]] = 2 * p + 1
+        low[fill[pj[p]]] = p
         fill[pj[p]] += 1
-    return start, inc
+    return start, low
 
 
 @njit(cache=True, error_model='numpy')
@@ -1263,6 +1301,27 @@ def build_near(pos, rad, cx, cy, ball, skin, width, periodic):
         dy = pos[i, 1] - cy
         cut = ball + rad[i] + skin
         if dx * dx + dy * dy < cut * cut:
+            slot[i] = m
+            tmp[m] = i
+            m += 1
+    return tmp[:m].copy(), slot
+
+
+@njit(cache=True, error_model='numpy')
+def build_near_walls(pos, rad, skin, floor_y, width, side_walls):
+    """Grains within r_i + skin of the floor (or of a side wall), ascending index, and each
+    grain's row in that list (-1: not near). No other grain can touch a wall before the next
+    build (each moves less than skin / 2 in between)."""
+    n = pos.shape[0]
+    slot = np.full(n, -1, np.int64)
+    tmp = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        reach = rad[i] + skin
+        near = pos[i, 1] - floor_y < reach
+        if side_walls:
+            near = near or pos[i, 0] < reach or width - pos[i, 0] < reach
+        if near:
             slot[i] = m
             tmp[m] = i
             m += 1

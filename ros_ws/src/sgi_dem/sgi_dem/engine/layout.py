@@ -15,6 +15,7 @@ Mutable state (arrays owned by `Engine`; the kernels update them in place):
 - `Grains`: per-grain kinematics, wall/plate histories and the last force.
 - `Pairs`: the neighbour pair list (CSR by the first grain) and each pair's force slot.
 - `NearBody`: the grains near the intruder and each one's force slot.
+- `NearWalls`: the grains near a wall and each one's force rows.
 - the intruder: one record of `BODY_DTYPE` (a float64 vector of `BODY_SIZE` viewed as a
   structured array of length 1, so `Engine.get_state` keeps saving a plain vector).
 - the energy tallies: one record of `TALLY_DTYPE` (likewise a float64 vector).
@@ -120,21 +121,22 @@ class Pairs(NamedTuple):
     """The neighbour pairs i < j within r_i + r_j + skin, sorted by (i, j) (P rows).
 
     i, j (P,) grain indices; hist (P,) m tangential history; row_start (N+1,) CSR start of
-    grain i's pairs (i is the first grain); inc_start (N+1,) and inc (2P,) for each grain the
-    pairs it belongs to, ascending pair index (the fixed summation order), as 2 p + side
-    (side 0: the grain is i, 1: it is j); const (P, PAIR_CONST), set at each build: radius sum
-    r_i + r_j (m), R* (m), m_eff (kg), the smaller radius (m); out (P, PAIR_OUT), written by
-    the pair pass, one row per pair so that a grain reads one cache line per contact: force
-    x, y (N) on grain i (-force on j), torque on i and on j (N m), virial of i and of j (N m,
-    the normal force times the lever: the plate friction's load), normal force (N), spare.
+    grain i's pairs (i is the first grain); low_start (N+1,) and low (P,): for each grain j
+    the pairs (i, j) where it is the second grain, ascending pair index (a grain sums its
+    lower list, then its own row: all its pairs in ascending pair index, the fixed order);
+    const (P, PAIR_CONST), set at each build: radius sum r_i + r_j (m), R* (m), m_eff (kg),
+    the smaller radius (m); out (P, PAIR_OUT), written by the pair pass, one 64-byte row per
+    pair: force x, y (N) on grain i (-force on j), torque on i and on j (N m), virial of i
+    and of j (N m, the normal force times the lever: the plate friction's load), normal
+    force (N), spare.
     """
 
     i: np.ndarray
     j: np.ndarray
     hist: np.ndarray
     row_start: np.ndarray
-    inc_start: np.ndarray
-    inc: np.ndarray
+    low_start: np.ndarray
+    low: np.ndarray
     const: np.ndarray
     out: np.ndarray
 
@@ -161,13 +163,28 @@ class NearBody(NamedTuple):
     bladder_fn: np.ndarray
 
 
+class NearWalls(NamedTuple):
+    """The grains that may touch a wall (floor, side walls) before the next build.
+
+    grain (W,) ascending grain indices; slot (N,) each grain's row in `grain`, -1 if not
+    near; out (W, 3, 4): per wall (floor, left, right) the force x, y (N), torque (N m) and
+    virial (N m) on the grain, zero where it does not touch.
+    """
+
+    grain: np.ndarray
+    slot: np.ndarray
+    out: np.ndarray
+
+
 class Partials(NamedTuple):
-    """Per-chunk reduction partials (NCHUNK records of PARTIAL_DTYPE each) of the three
-    parallel passes: grain-grain pairs, grain-intruder contacts, per-grain sums."""
+    """Per-chunk reduction partials (NCHUNK records of PARTIAL_DTYPE each) of the passes:
+    grain-grain pairs, grain-intruder contacts, per-grain sums, grain-wall contacts (over
+    the grain pass's chunks)."""
 
     pairs: np.ndarray
     body: np.ndarray
     grains: np.ndarray
+    walls: np.ndarray
 
 
 class BodyPose(NamedTuple):
@@ -299,5 +316,5 @@ def tally_record(vector: np.ndarray) -> np.ndarray:
 
 
 def new_partials() -> Partials:
-    """Zeroed chunk partials for the three parallel passes."""
-    return Partials(*(np.zeros(NCHUNK, PARTIAL_DTYPE) for _ in range(3)))
+    """Zeroed chunk partials for the passes."""
+    return Partials(*(np.zeros(NCHUNK, PARTIAL_DTYPE) for _ in range(4)))
