@@ -54,6 +54,41 @@ def _results(campaign: Path) -> dict[tuple[str, int], dict]:
     return rows
 
 
+def rest_check(campaign: Path, cut_s: float) -> list[str]:
+    """When each trial's intruder stopped turning (ground truth /sim/pose in its bag), and
+    how far its pose moved after ``cut_s`` s from the release: what shortening the physics
+    (sim.physics_duration_s: the pose is held from then on) to ``cut_s`` would change."""
+    import json
+    import math
+
+    from mcap_ros2.reader import read_ros2_messages
+
+    lines = ['| trial | still within 0.01 deg after (s) | within 0.001 deg after (s) | '
+             f'theta({cut_s:g} s) - final (deg) | x({cut_s:g} s) - final (mm) |',
+             '|---|---|---|---|---|']
+    for bag in sorted(campaign.glob('bags/*/bags/*/')):
+        summary = json.loads((bag / 'trial_summary.json').read_text())
+        t_rel = summary['release_stamp_ns'] * 1e-9
+        ts, th, xs = [], [], []
+        for mcap in sorted(bag.glob('*.mcap')):
+            for m in read_ros2_messages(str(mcap), topics=['/sim/pose']):
+                q = m.ros_msg.pose.orientation
+                ts.append(m.ros_msg.header.stamp.sec + m.ros_msg.header.stamp.nanosec * 1e-9)
+                th.append(math.degrees(2.0 * math.atan2(q.z, q.w)))
+                xs.append(m.ros_msg.pose.position.x)
+        if not ts:
+            continue
+
+        def still_after(tol: float, ts=ts, th=th, t_rel=t_rel) -> float:
+            moving = [k for k in range(len(ts)) if abs(th[k] - th[-1]) > tol]
+            return (ts[moving[-1]] - t_rel) if moving else 0.0
+
+        k = min(range(len(ts)), key=lambda i: abs(ts[i] - t_rel - cut_s))
+        lines.append(f'| {bag.parts[-3]} | {still_after(0.01):.3f} | {still_after(0.001):.3f} | '
+                     f'{th[k] - th[-1]:.1e} | {1e3 * (xs[k] - xs[-1]):.1e} |')
+    return lines
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     top = Path(__file__).resolve().parents[1]
@@ -61,8 +96,21 @@ def main() -> int:
     p.add_argument('--reference', type=Path, default=top / 'runs' / 'sim_main')
     p.add_argument('--keep', type=Path, default=None)
     p.add_argument('--no-write', action='store_true')
+    p.add_argument('--rest-check', type=float, default=None, metavar='S',
+                   help="only the rest check of the reference campaign's bags at S s after "
+                   'the release (section main_job_rest): no clone, no run')
     args = p.parse_args()
     from _report import update_section
+
+    if args.rest_check is not None:
+        text = '\n'.join([f'Reference campaign `{args.reference.name}` (ground truth /sim/pose '
+                          'of each bag; the pose is held after sim.physics_duration_s):', '',
+                          *rest_check(args.reference, args.rest_check)])
+        print(text)
+        if not args.no_write:
+            update_section('main_job_rest', 'The main job: when the intruder is at rest', text,
+                           f'bench/bench_main_job.py --rest-check {args.rest_check:g}')
+        return 0
 
     commit = subprocess.run(['git', '-C', str(args.repo), 'rev-parse', '--short', 'HEAD'],
                             capture_output=True, text=True, check=True).stdout.strip()
