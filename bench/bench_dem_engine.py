@@ -179,6 +179,69 @@ def against(E_new: ModuleType, E_old: ModuleType, sizes: list[int], threads_list
     return rows
 
 
+def trial_engines(E_old: ModuleType, threads: int, settle_s: float = 0.01):
+    """The default scene's trial (cached bed seed 0, ballast 2, released and sinking for
+    settle_s) in the current engine, and the same state loaded into E_old's engine."""
+    import dataclasses
+
+    from sgi_common.condition import TrialCondition
+    from sgi_dem.bed import get_bed
+    from sgi_dem.scene import SceneConfig
+    from sgi_dem.trial import SimTrial
+
+    scene = SceneConfig().validate()
+    trial = SimTrial(scene, TrialCondition(ballast_units=2, mode='off'), 0,
+                     bed=get_bed(scene, 0), threads=threads)
+    trial.release()
+    trial.step(settle_s)
+    new = trial.engine
+    cfg = new.cfg
+    kw = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    kw['params'] = E_old.ContactParams(**{f.name: getattr(cfg.params, f.name)
+                                          for f in dataclasses.fields(cfg.params)})
+    kw['dt'] = new.dt
+    g = new.grains
+    w = new.walls
+    old = E_old.Engine(E_old.EngineConfig(**kw),
+                       E_old.GrainSet(g.pos, g.vel, g.omega, g.radius, g.mass),
+                       E_old.Walls(width=w.width, periodic_x=w.periodic_x, floor_y=w.floor_y,
+                                   thickness=w.thickness))
+    state = new.get_state()
+    old.set_state(state)
+    new.set_state(state)
+    return old, new
+
+
+def against_trial(E_old: ModuleType, threads_list: list[int], steps: int,
+                  repeats: int) -> list[tuple]:
+    """Old and new engine alternately on the default scene's trial (the same state), best
+    wall and CPU time per step of each, in one call and in calls of SIM_TRIAL_CALL steps."""
+    rows = []
+    for threads in threads_list:
+        engines = dict(zip(('old', 'new'), trial_engines(E_old, threads), strict=True))
+        for eng in engines.values():
+            eng.step(20)
+        walls: dict[str, list[float]] = {'old': [], 'new': []}
+        cpus: dict[str, list[float]] = {'old': [], 'new': []}
+        calls: dict[str, list[float]] = {'old': [], 'new': []}
+        for k in range(repeats):
+            order = ('old', 'new') if k % 2 == 0 else ('new', 'old')
+            for which in order:
+                wall, cpu = _timed(engines[which], steps)
+                walls[which].append(wall)
+                cpus[which].append(cpu)
+            for which in order:
+                calls[which].append(_timed(engines[which], steps, SIM_TRIAL_CALL)[0])
+        same = all(np.array_equal(engines['old'].get_state()[key],
+                                  engines['new'].get_state()[key])
+                   for key in ('pos', 'vel', 'omega', 'body', 'tallies'))
+        us = {k: {'wall': min(walls[k]) / steps * 1e6, 'cpu': min(cpus[k]) / steps * 1e6,
+                  'calls': min(calls[k]) / steps * 1e6} for k in ('old', 'new')}
+        rows.append((engines['new'].n_grains, threads, steps, us, same, os.getloadavg()[0]))
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--sizes', type=int, nargs='+', default=[2000, 8000],
@@ -235,6 +298,24 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f'| {g} | {th} | {st} | {wo:.2f} | {wn:.2f} | {ro:.3g} | {rn:.3g} '
                          f'| {ratio:.3f} | {ratio_cpu:.3f} | {ratio_calls:.3f} '
                          f'| {"yes" if same else "NO"} | {la:.1f} |')
+        trial_rows = against_trial(module, args.threads, max(int(3000 * args.scale), 10),
+                                   args.repeats)
+        lines += ['', "The default scene's trial (cached bed seed 0, ballast 2, plate friction "
+                  'on, released; the same state in both engines), old against new in the same '
+                  f'run: best of {args.repeats} alternating rounds, microseconds per step; '
+                  f'"calls of {SIM_TRIAL_CALL}": wall time in step({SIM_TRIAL_CALL}) calls, as '
+                  "a trial steps while the bladder changes. Threads > 1 use numba's "
+                  f'{os.environ.get("NUMBA_THREADING_LAYER", "default")} layer.', '',
+                  '| grains | threads | steps | old wall | new wall | old CPU | new CPU '
+                  f'| old calls of {SIM_TRIAL_CALL} | new calls of {SIM_TRIAL_CALL} '
+                  '| new / old: wall | CPU | same state | load avg |',
+                  '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+        for g, th, st, us, same, la in trial_rows:
+            o, n = us['old'], us['new']
+            lines.append(f'| {g} | {th} | {st} | {o["wall"]:.0f} | {n["wall"]:.0f} '
+                         f'| {o["cpu"]:.0f} | {n["cpu"]:.0f} | {o["calls"]:.0f} '
+                         f'| {n["calls"]:.0f} | {n["wall"] / o["wall"]:.3f} '
+                         f'| {n["cpu"] / o["cpu"]:.3f} | {"yes" if same else "NO"} | {la:.1f} |')
     body = '\n'.join(lines)
     print(body)
     if not args.no_report:

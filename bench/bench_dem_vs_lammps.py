@@ -27,6 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
 os.environ.setdefault('NUMBA_NUM_THREADS', '2')
+# the omp layer's barriers wait for a descheduled thread on a shared machine (DEM_ENGINE.md)
+os.environ.setdefault('NUMBA_THREADING_LAYER', 'workqueue')
 
 
 def run_ours(scene, bed, duration, sample_dt, ballast=2, threads=None):
@@ -135,7 +137,8 @@ def main() -> int:
         f'ballast {args.ballast} passive, plate friction off in both, '
         f'dt = {ours[0]["dt"] * 1e6:.2f} us, '
         f'{args.duration} s of physics, seeds {args.seeds}. Our engine: {args.threads} numba '
-        f'thread(s). LAMMPS: `mpirun -np {args.np} lmp`, '
+        f'thread(s) ({os.environ["NUMBA_THREADING_LAYER"]} layer). '
+        f'LAMMPS: `mpirun -np {args.np} lmp`, '
         f'intruder = rigid lattice of {lmp[0]["n"] - ours[0]["n"]} 1 mm disks (rim rows + '
         'centre atom, same M, CoM, I); LAMMPS time = its "Loop time".',
         '',
