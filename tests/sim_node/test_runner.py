@@ -324,3 +324,16 @@ def test_an_external_waiter_is_called_outside_the_lock_and_woken_by_posts():
     woken.clear()
     runner.autonomous(True, 70.0, 1.0, True)
     assert woken
+
+
+def test_a_poll_delivers_commands_to_a_free_running_sim_that_never_waits():
+    runner, _, _, _ = make_runner(lockstep=False, settings=RunnerSettings(real_time_factor=0))
+    delivered = []
+
+    def poll() -> None:
+        if not delivered:
+            delivered.append(True)
+            runner.pump(1.0)
+
+    runner._poll = poll
+    assert runner.step() and runner.counts['pump_commands'] == 1

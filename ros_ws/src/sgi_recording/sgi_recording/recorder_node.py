@@ -17,6 +17,7 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -42,6 +43,9 @@ from .recorder_session import (
     next_bag_path,
     recording_info,
 )
+
+#: Wall seconds between checks for a changed recorder/status (published only if it changed).
+STATUS_CHANGE_PERIOD_S = 0.1
 
 
 def _duration_dict(duration: Any) -> dict[str, int]:
@@ -102,6 +106,11 @@ class RecorderNode(QuietEvents, Node):
         self._last_status = ''
         self.create_timer(p['discovery_period_s'], self._discover)
         self.create_timer(p['status_period_s'], self._periodic_status)
+        # A change (a metadata record in, messages written) goes out within a tenth of a
+        # wall second: the trial runner waits on these, and on sim time a status_period_s
+        # timer follows sim time, which runs slower than the wall in a lockstep simulation.
+        self.create_timer(STATUS_CHANGE_PERIOD_S, self._publish_status,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()
         self._publish_status(force=True)
         self.get_logger().info(
@@ -194,6 +203,7 @@ class RecorderNode(QuietEvents, Node):
             self.get_logger().error(f'{err} (refused)', throttle_duration_sec=5.0)
             return
         self.get_logger().info(f'metadata record {name!r} received')
+        self._publish_status(force=True)
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:

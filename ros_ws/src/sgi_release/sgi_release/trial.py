@@ -380,13 +380,11 @@ class Trial:
 
     @property
     def release_status_since_s(self) -> float | None:
-        """Node-clock s from which a release-node status counts for this release: mode on,
-        the arm (the bag is open by then, and the status that clears the release may come
-        while the bladder inflates: the release then follows the inflation at once); else
-        None (from the release request)."""
-        if self.condition.mode is not Mode.ON:
-            return None
-        return next((t for t, step in reversed(self.history) if step is Step.ARM), None)
+        """Node-clock s from which a release-node status counts for this release: the bag
+        start's request (a status that would not refuse after it saw the recording, so it is
+        fresh enough; in mode on it may come while the bladder inflates, and the release then
+        follows the inflation at once); None before the bag was asked for."""
+        return next((t for t, step in reversed(self.history) if step is Step.START_BAG), None)
 
     def _armed_now(self) -> bool:
         # Mode on starts the bag before the arm (the inflation is timed against the release).

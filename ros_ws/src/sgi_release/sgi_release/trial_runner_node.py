@@ -450,7 +450,7 @@ class TrialRunnerNode(Node):
     def release(self, done: Done) -> None:
         since = self.trial.release_status_since_s
         if since is not None and self._release_clear_at_s >= since:
-            self._trigger('magnet/release', done)  # cleared while the bladder inflated
+            self._trigger('magnet/release', done)  # cleared since the bag started
             return
         self._pending_release = (done, self._now_s() if since is None else since)
 

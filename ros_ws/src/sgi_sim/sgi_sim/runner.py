@@ -191,7 +191,9 @@ class SimRunner:
     lock; it returns when input may have arrived (it may itself deliver the acks and pump
     commands: the node takes them on the worker thread, no executor hand-off on the lockstep
     path) or after ``timeout_s``. ``wake_hook()``: called whenever a callback posts work, so
-    that such a waiter returns. Without them the runner waits on its own condition variable.
+    that such a waiter returns. ``poll()``: delivers what is already in without waiting, at
+    every turn (a free-running sim that never waits still gets its commands). Without them
+    the runner waits on its own condition variable.
     """
 
     def __init__(self, stepper: PlantStepper, imu: ImuModel, board: VirtualIntruderBoard,
@@ -201,7 +203,8 @@ class SimRunner:
                  monotonic: Callable[[], float] = time.monotonic,
                  warn: Callable[[str], None] = lambda _text: None,
                  waiter: Callable[[float], None] | None = None,
-                 wake_hook: Callable[[], None] | None = None) -> None:
+                 wake_hook: Callable[[], None] | None = None,
+                 poll: Callable[[], object] | None = None) -> None:
         self.stepper = stepper
         self.clock = stepper.clock
         self.imu = imu
@@ -217,6 +220,7 @@ class SimRunner:
         self._cv = threading.Condition()
         self._waiter = waiter
         self._wake_hook = wake_hook
+        self._poll = poll
         self._inbox: list[object] = []
         self._calibration_done = threading.Event()
         self._calibration_result: tuple[CalibrationResult | None, str | None] | None = None
@@ -385,6 +389,8 @@ class SimRunner:
     def step(self, block: bool = False) -> bool:
         """One turn: take the next sample if it is due. With ``block``, wait for it up to
         :data:`TURN_POLL_S` first. Returns True if a sample was taken."""
+        if self._poll is not None:
+            self._poll()  # outside the lock: it delivers acks and commands
         with self._cv:
             if self._wall_anchor is None:
                 self._wall_anchor = self._monotonic()

@@ -177,11 +177,13 @@ class SimNode(QuietEvents, Node):
             ack_publishers=lambda: self.count_publishers(self._ack_topic),
             warn=lambda text: self.get_logger().warning(text),
             waiter=None if self._inbox is None else self._inbox.wait,
-            wake_hook=None if self._inbox is None else self._inbox.wake)
+            wake_hook=None if self._inbox is None else self._inbox.wake,
+            poll=None if self._inbox is None else self._inbox.take_all)
         self._hop_log_path = os.environ.get(HOP_LOG_ENV, '')
         if self._hop_log_path:
             self.runner.hop_log = HopLog()
         self._stop = threading.Event()
+        self._recording: bool | None = None  # the last recorder/status seen
         self.failure: Exception | None = None
 
         services = MutuallyExclusiveCallbackGroup()
@@ -303,7 +305,14 @@ class SimNode(QuietEvents, Node):
     def _on_recorder_status(self, msg: String) -> None:
         from sgi_release.interlocks import parse_recorder_status
 
-        self.runner.recorder_status(parse_recorder_status(msg.data))
+        recording = parse_recorder_status(msg.data)
+        changed = recording != self._recording
+        self._recording = recording
+        self.runner.recorder_status(recording)
+        if changed:
+            # What the release interlocks see changed: say so now, not at the next period
+            # (the trial runner releases on the first status that would not refuse).
+            self._publish_diagnostics()
 
     @staticmethod
     def _answer(response, answer: Answer):
