@@ -93,6 +93,61 @@ def hop_times(sim_rows: list[tuple], probe_imu: dict[int, float], probe_ack: dic
     return hops
 
 
+ECHO_NODE = """
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import Header
+rclpy.init()
+node = rclpy.create_node('bench_echo')
+pub = node.create_publisher(Header, 'bench/pong', 100)
+node.create_subscription(Header, 'bench/ping', pub.publish, 100)
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+print('ready', flush=True)
+while rclpy.ok():
+    executor.spin_once()
+"""
+
+
+def bare_round_trips(n: int = 500) -> list[float]:
+    """The floor: a message to a trivial echo node in another process and back, both on
+    rclpy's SingleThreadedExecutor (s per round trip, this machine, this run)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Header
+
+    echo = subprocess.Popen([sys.executable, '-c', ECHO_NODE], stdout=subprocess.PIPE,
+                            text=True)
+    rclpy.init()
+    try:
+        echo.stdout.readline()
+        node = rclpy.create_node('bench_ping')
+        got: list[float] = []
+        node.create_subscription(Header, 'bench/pong', lambda _m: got.append(time.monotonic()),
+                                 100)
+        pub = node.create_publisher(Header, 'bench/ping', 100)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + 30
+        while (pub.get_subscription_count() == 0 or node.count_publishers('bench/pong') == 0) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        trips = []
+        for _ in range(n):
+            sent = time.monotonic()
+            count = len(got)
+            pub.publish(Header())
+            while len(got) == count and time.monotonic() < deadline + 60:
+                executor.spin_once(timeout_sec=0.1)
+            trips.append(got[-1] - sent)
+        node.destroy_node()
+        return trips[10:]  # the first few pay for the matching
+    finally:
+        rclpy.shutdown()
+        echo.terminate()
+        echo.wait(timeout=10)
+
+
 def round_trips(sim_rows: list[tuple], release_ns: int) -> list[float]:
     """Seconds from each hanging sample's publication to the next one's (sim's own log)."""
     return [following[1] - row[1] for row, following in zip(sim_rows, sim_rows[1:],
@@ -220,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         cases.append(('DEM small bed (390 grains), 500 Hz',
                       {'plant': 'dem', 'dem.scene_file': str(SMALL_SCENE),
                        'physics_duration_s': 0.05}, release_s, release_s + 0.05))
+    bare = bare_round_trips()
     plain = [run_case(*case, probe=False) for case in cases]
     rows = [run_case(*case, probe=True) for case in cases]
     lines = ['| plant | round trip p50 / p90 / p99 / max ms (hanging) | CPU ms per sample: '
@@ -236,6 +292,10 @@ def main(argv: list[str] | None = None) -> int:
             f" | {r['hang_wall_per_sim']:.2f} | "
             f"{r['move_wall_per_sim']:.2f} | {r['move_sim_s']:.2f} s | "
             f"{r['load'][0]:.1f} / {r['load'][1]:.1f} |")
+    lines.append('| floor: one message to a trivial echo node (another process) and back, '
+                 'rclpy SingleThreadedExecutor both sides | ' + ' / '.join(
+                     f'{1e3 * _percentile(bare, q):.2f}' for q in (0.5, 0.9, 0.99))
+                 + f' / {1e3 * max(bare):.2f} (n={len(bare)}) | | | | | |')
     hop_lines = ['| plant | hop | samples | p50 ms | p90 ms | p99 ms |',
                  '|---|---|---|---|---|---|']
     for r in rows:
