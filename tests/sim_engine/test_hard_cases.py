@@ -143,3 +143,36 @@ def test_intruder_released_touching_a_side_wall():
     assert np.all(s['x'] > R_INTRUDER * 0.98), 'the disk went into the wall'
     assert np.all(np.isfinite(s['theta']))
     assert eng.intruder_state().y < y, 'the intruder should sink a little'
+
+
+@pytest.mark.parametrize('threads', [1, 2])
+def test_grains_reaching_the_walls_from_afar_are_stopped_by_them(threads):
+    """The walls test only the grains listed near them at the last rebuild; grains thrown
+    from far away at the floor and at both side walls must still be stopped by each wall
+    (a grain missing from the list would pass through it)."""
+    r = 2e-3
+    width = 0.05
+    rng = np.random.default_rng(3)
+    # a loose cloud well clear of every wall (> r + skin), flying down and outwards
+    xs = np.linspace(0.012, 0.038, 6)
+    ys = np.linspace(0.015, 0.035, 4)
+    pos = np.array([(x, y) for y in ys for x in xs])
+    rad = r * rng.uniform(0.9, 1.0, len(pos))
+    vel = np.column_stack([np.where(pos[:, 0] < width / 2, -0.6, 0.6),
+                           np.full(len(pos), -0.3)])
+    grains = GrainSet(pos=pos, vel=vel, omega=np.zeros(len(pos)), radius=rad,
+                      mass=sphere_mass(rad))
+    cfg = EngineConfig(threads=threads, output_every=0, plate_friction_enabled=False)
+    eng = Engine(cfg, grains, Walls(width=width))
+    assert eng.skin < 0.01 - r, "the cloud must start outside the walls' near lists"
+    n_steps = int(round(0.25 / eng.dt))
+    gaps = []          # per wall, the smallest gap (m, negative = overlap) seen so far
+    for _ in range(50):
+        eng.step(n_steps // 50)
+        g = eng.grains
+        gaps.append([np.min(g.pos[:, 1] - g.radius), np.min(g.pos[:, 0] - g.radius),
+                     np.min(width - g.pos[:, 0] - g.radius)])
+    worst = np.min(np.array(gaps), axis=0)
+    for k, wall in enumerate(('floor', 'left wall', 'right wall')):
+        assert worst[k] < 0.0, f'no grain reached the {wall}: the case tests nothing'
+        assert worst[k] > -0.3 * r, f'a grain passed into the {wall} ({worst[k]:.3g} m)'

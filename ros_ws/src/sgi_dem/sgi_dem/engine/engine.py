@@ -57,9 +57,10 @@ class EngineConfig:
     history_scheme: 'synchronized' (Vyas et al. 2024, default) or 'standard' (LAMMPS VV).
     bladder_stall_overlap: the bladder stops growing (that step) while a grain overlaps it by
     more than this fraction of the grain radius (a pump cannot inflate a jammed bed).
-    threads: numba threads while stepping; None -> 1. Results are bit-identical for any
-    count. On the shared 2-core lab machine 1 thread was fastest (parallel regions wait for
-    descheduled threads; see docs/BENCHMARKS.md); use 2+ on idle cores, preferably with
+    threads: numba threads while stepping; None -> 1, which runs every pass on the calling
+    thread without a parallel region. Results are bit-identical for any count. On the shared
+    2-core lab machine 1 thread was fastest (parallel regions wait for descheduled threads;
+    see docs/BENCHMARKS.md); use 2+ on idle cores, preferably with
     NUMBA_THREADING_LAYER=workqueue (the omp layer was 10x slower under load).
     plate_ref_overlap, plate_damping_ratio: the plate spring's stiffness is the Hertz
     tangential stiffness of a grain at overlap plate_ref_overlap * r, its damping ratio
