@@ -47,13 +47,43 @@ def _pour(args: tuple[str, int]) -> dict:
     bed = get_bed(scene, seed)  # the bed cache ($SGI_CACHE_DIR): a second run pours nothing
     return _row(protocol, seed, bed.phi_2d, bed.n_grains, bed.surface_y_m, bed.prep_sim_s,
                 bed.prep_wall_s, 'poured here' + (' (cached by an earlier run)'
-                                                  if bed.from_cache else ''))
+                                                  if bed.from_cache else ''),
+                bed.pos, bed.radius)
+
+
+WIDTH_M = 0.30  # the default scene's periodic region
+
+
+def structure(pos, radius) -> dict:
+    """What the intruder meets that phi_2d of the bulk band may not show: the area fraction of
+    the top 4 cm (where it sinks), the mean contact number (centres closer than the radii's
+    sum + 1 % of the smaller radius, periodic in x) and the rms of the 1 cm column tops."""
+    import numpy as np
+
+    top = float(np.max(pos[:, 1]))
+    band = pos[:, 1] >= top - 0.04
+    phi_top = float(np.sum(np.pi * radius[band] ** 2) / (WIDTH_M * 0.04))
+    contacts = 0
+    for i in range(len(radius)):
+        d = pos[i + 1:] - pos[i]
+        d[:, 0] -= WIDTH_M * np.round(d[:, 0] / WIDTH_M)
+        reach = radius[i + 1:] + radius[i] + 0.01 * np.minimum(radius[i + 1:], radius[i])
+        contacts += int(np.count_nonzero(np.einsum('ij,ij->i', d, d) < reach * reach))
+    edges = np.arange(0.0, WIDTH_M + 1e-9, 0.01)
+    tops = [float(np.max(pos[sel, 1] + radius[sel])) for a, b in zip(edges[:-1], edges[1:],
+                                                                      strict=True)
+            if np.any(sel := (pos[:, 0] >= a) & (pos[:, 0] < b))]
+    return {'phi_top4cm': phi_top, 'z_contacts': 2.0 * contacts / len(radius),
+            'rough_mm': 1e3 * float(np.std(tops))}
 
 
 def _row(protocol: str, seed: int, phi: float, n: int, surface: float, sim_s: float,
-         wall_s: float, how: str) -> dict:
-    return {'protocol': protocol, 'seed': seed, 'phi_2d': phi, 'n_kept': n,
-            'surface_cm': 100.0 * surface, 'sim_s': sim_s, 'wall_s': wall_s, 'how': how}
+         wall_s: float, how: str, pos=None, radius=None) -> dict:
+    row = {'protocol': protocol, 'seed': seed, 'phi_2d': phi, 'n_kept': n,
+           'surface_cm': 100.0 * surface, 'sim_s': sim_s, 'wall_s': wall_s, 'how': how}
+    if pos is not None:
+        row.update(structure(pos, radius))
+    return row
 
 
 def _cached(directory: Path, protocol: str, seed: int) -> dict | None:
@@ -71,7 +101,7 @@ def _cached(directory: Path, protocol: str, seed: int) -> dict | None:
     with np.load(path) as d:
         return _row(protocol, seed, float(d['phi_2d']), len(d['radius']),
                     float(d['surface_y_m']), float(d['prep_sim_s']), float(d['prep_wall_s']),
-                    how)
+                    how, d['pos'], d['radius'])
 
 
 def _trials(campaign: Path) -> dict[tuple[str, int], dict]:
@@ -143,18 +173,25 @@ def main() -> int:
              f'before); nothing else changed ({pour.n_batches} batches, caps '
              f'{pour.batch_settle_max_s} / {pour.relax_max_s} s, check every '
              f'{pour.check_every_s} s). Default scene, one core per pour, {args.jobs} at once; '
-             f'load average (1 min) {load_before:.1f} before, {load_after:.1f} after.', '',
-             '| seed | protocol | phi_2d | grains kept | surface (cm) | pour sim s | '
-             'pour wall s | how |', '|---|---|---|---|---|---|---|---|']
+             + (f'load average (1 min) {load_before:.1f} before, {load_after:.1f} after.'
+                if any(r['how'] == 'poured here' for r in rows) else
+                'every bed read from a cache: its pour wall time is the one it had then, under '
+                'the load of then (2-core machine shared with other work: the simulated time '
+                'is the cost measure).'), '',
+             '| seed | protocol | phi_2d | grains kept | surface (cm) | phi top 4 cm | '
+             'contacts/grain | surface rms (mm) | pour sim s | pour wall s | how |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in rows:
         lines.append(f'| {r["seed"]} | {r["protocol"]} | {r["phi_2d"]:.4f} | {r["n_kept"]} | '
-                     f'{r["surface_cm"]:.3f} | {r["sim_s"]:.2f} | {r["wall_s"]:.0f} | '
+                     f'{r["surface_cm"]:.3f} | {r["phi_top4cm"]:.4f} | {r["z_contacts"]:.3f} | '
+                     f'{r["rough_mm"]:.2f} | {r["sim_s"]:.2f} | {r["wall_s"]:.0f} | '
                      f'{r["how"]} |')
     lines += ['', '| quantity | previous (mean ± std over seeds) | current | current - previous '
               '(mean ± std over seeds) |', '|---|---|---|---|']
     by = {(r['protocol'], r['seed']): r for r in rows}
     both = [s for s in args.seeds if ('old', s) in by and ('new', s) in by]
-    for key, digits in (('phi_2d', 4), ('n_kept', 0), ('surface_cm', 3), ('sim_s', 2)):
+    for key, digits in (('phi_2d', 4), ('n_kept', 0), ('surface_cm', 3), ('phi_top4cm', 4),
+                        ('z_contacts', 3), ('rough_mm', 2), ('sim_s', 2)):
         old = [float(by[('old', s)][key]) for s in both]
         new = [float(by[('new', s)][key]) for s in both]
         lines.append(f'| {key} | {_ms(old, digits)} | {_ms(new, digits)} | '
