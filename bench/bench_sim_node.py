@@ -95,6 +95,7 @@ def hop_times(sim_rows: list[tuple], probe_imu: dict[int, float], probe_ack: dic
 
 ECHO_NODE = """
 import rclpy
+import rclpy.executors
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Header
 rclpy.init()
@@ -104,8 +105,11 @@ node.create_subscription(Header, 'bench/ping', pub.publish, 100)
 executor = SingleThreadedExecutor()
 executor.add_node(node)
 print('ready', flush=True)
-while rclpy.ok():
-    executor.spin_once()
+try:
+    while rclpy.ok():
+        executor.spin_once()
+except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+    pass
 """
 
 
@@ -144,7 +148,7 @@ def bare_round_trips(n: int = 500) -> list[float]:
         return trips[10:]  # the first few pay for the matching
     finally:
         rclpy.shutdown()
-        echo.terminate()
+        echo.send_signal(signal.SIGINT)
         echo.wait(timeout=10)
 
 
@@ -241,6 +245,9 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float,
             (line.split() for line in Path(hop_file.name).read_text().splitlines())]
     os.unlink(hop_file.name)
     hang_sim = marks['release_t'] - marks['first_t']
+    if hang_sim <= 0:
+        raise RuntimeError(f'{label}: the first /clock seen ({marks["first_t"]} s) was already '
+                           f'past the release ({release_s} s): nothing hanging to measure')
     rate_hz = 500
     move_sim = end_s - release_s
     return {
@@ -259,8 +266,9 @@ def run_case(label: str, sim_params: dict, release_s: float, end_s: float,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--hang-s', type=float, default=1.0,
-                    help='sim seconds hanging before the release')
+    ap.add_argument('--hang-s', type=float, default=8.0,
+                    help='sim seconds hanging before the release (this process may discover '
+                         'sim_node seconds after the controller did)')
     ap.add_argument('--scripted-only', action='store_true', help='skip the DEM case')
     ap.add_argument('--no-write', action='store_true',
                     help='print only; leave docs/BENCHMARKS.md alone')
