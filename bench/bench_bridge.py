@@ -134,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         '`--loop-jitter`), 2 ms uniform delay jitter per reply; bridge_node defaults (poll '
         '10 ms, sync 0.1 s). Latency = subscriber receive time minus the true sample time; '
         'stamp error = |Imu stamp - true sample time| (the bridge fits on the monotonic '
-        'clock and maps to ROS time once at start; truth on `time.time_ns`). Targets of the '
+        'clock and maps to ROS time once at start; stamps, truth and receive times compared '
+        'on the monotonic clock, with the offset the bridge reports). Targets of the '
         'issue: >= 99.9 % published, none twice, stamp error p99 < 1 ms. Published / '
         'expected counts the seqs received in the window against the seq range they span '
         '(a sample missing in between counts against the bridge).',

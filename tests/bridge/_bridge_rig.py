@@ -40,6 +40,25 @@ class BridgeRig:
         with self.lock:
             return self.diagnostics[-1][0] if self.diagnostics else None
 
+    def diag_clear(self) -> bool:
+        """True when the newest status is OK, or a WARN for nothing but a step of the host's
+        wall clock: a machine's time service may step it at any moment, and the bridge then
+        says so for the rest of its run (which tells nothing of what a test looks at)."""
+        from sgi_bridge.bridge_worker import WALL_STEP_PROBLEM
+
+        with self.lock:
+            if not self.diagnostics:
+                return False
+            level, message, _ = self.diagnostics[-1]
+        return level == 0 or (level == 1 and all(
+            problem.startswith(WALL_STEP_PROBLEM) for problem in message.split('; ')))
+
+    def stamp_offset_ns(self) -> int:
+        """The bridge's stamps minus the monotonic clock, ns (its diagnostics)."""
+        from sgi_bridge.stream_check import STAMP_OFFSET_KEY
+
+        return int(self.diag()[STAMP_OFFSET_KEY])
+
     def diag_int(self, key: str) -> int:
         value = self.diag().get(key, '0')
         return int(value) if value.isdigit() else 0

@@ -152,7 +152,7 @@ def test_bad_rows(bridge_rig: BridgeRig, knob: str, reason: str):
     # One log line per kind of rejection for the whole run (repeats throttled).
     lines = rig.log_lines(rf'rejected \d+ sample row\(s\) from the board \({reason}\)')
     assert len(lines) == 1, lines
-    assert wait_until(lambda: rig.diag_level() == 0, 5), rig.diag()
+    assert wait_until(rig.diag_clear, 5), rig.diag()
 
 
 def test_ring_overflow_counts_dropped(bridge_rig: BridgeRig):
@@ -227,6 +227,8 @@ def test_pump_command_and_409_in_autonomous_mode(bridge_rig: BridgeRig):
             pub.publish(Float32(data=0.7))
         # The pump thread sends the newest duty: three quick commands may be one request.
         assert wait_until(lambda: rig.diag_int('pump commands refused (autonomous)') >= 1, 10)
+        # The count is raised before the line is logged: wait for the line too.
+        assert wait_until(lambda: rig.log_lines(r'refused \(409\)'), 5), rig.diag()
         lines = rig.log_lines(r'refused \(409\)')
         assert len(lines) == 1, lines
         assert rig.emulator.pump_duty == 0.0
@@ -237,8 +239,11 @@ def test_pump_command_and_409_in_autonomous_mode(bridge_rig: BridgeRig):
         seq, t_us = rig.emulator.triggered
         assert (record['seq'], record['t_us'], record['boot_id']) == (
             seq, t_us, rig.emulator.boot_id)
-        true_ns = rig.emulator.true_sample_time_ns(seq)
-        assert abs(record['stamp_ns'] - true_ns) < 20e6, record['stamp_ns'] - true_ns
+        # On the monotonic clock (the bridge's and the emulator's offsets to it differ by
+        # any step of the wall clock between their starts).
+        true_ns = rig.emulator.true_sample_monotonic_ns(seq)
+        error_ns = record['stamp_ns'] - rig.stamp_offset_ns() - true_ns
+        assert abs(error_ns) < 20e6, error_ns
         assert wait_until(lambda: rig.emulator.pump_duty == 1.0, 5)
     finally:
         future = enable.call_async(SetBool.Request(data=False))

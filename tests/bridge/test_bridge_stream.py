@@ -21,8 +21,10 @@ CONFIG = Path(__file__).resolve().parents[2] / 'ros_ws/src/sgi_bridge/config/bri
 @pytest.mark.parametrize('rate_hz', [1000, 500])
 def test_stream_complete_monotonic_and_close_to_truth(rate_hz, launcher, emulator_process,
                                                       ros_node, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from fixtures.lab_graph import TopicLog, diagnostic_value
     from sgi_bridge.ros_conv import ImuStreamRecorder
-    from sgi_bridge.stream_check import analyze_stream, read_truth_file
+    from sgi_bridge.stream_check import STAMP_OFFSET_KEY, analyze_stream, read_truth_file
 
     truth_path = tmp_path / 'truth.csv'
     token_file = str(write_token_file(tmp_path, TOKEN))
@@ -31,6 +33,7 @@ def test_stream_complete_monotonic_and_close_to_truth(rate_hz, launcher, emulato
         '--seed', '3',
         '--token-file', token_file, '--truth-file', str(truth_path))
     recorder = ImuStreamRecorder(ros_node.node)
+    diagnostics = TopicLog(ros_node, DiagnosticArray, '/diagnostics', 50)
     bridge = launcher.ros_run('sgi_bridge', 'bridge_node',
                               params={'device_url': url, 'token_file': token_file})
     # Settle: the first second includes the initial backlog and the first sync points.
@@ -44,7 +47,14 @@ def test_stream_complete_monotonic_and_close_to_truth(rate_hz, launcher, emulato
     last_seq = max(refs[s][1] for _, s in imu)
     boot_id = refs[imu[0][1]][0]
     assert wait_until(lambda: (boot_id, last_seq) in read_truth_file(truth_path), 5)
-    stats = analyze_stream(imu, refs, read_truth_file(truth_path))
+    # Compared on the monotonic clock the three processes share: a step of the machine's
+    # wall clock between the emulator's and the bridge's starts moves neither side.
+    assert wait_until(lambda: diagnostic_value(diagnostics, 'sgi_bridge: intruder link',
+                                               STAMP_OFFSET_KEY) is not None, 10)
+    stamp_offset_ns = int(diagnostic_value(diagnostics, 'sgi_bridge: intruder link',
+                                           STAMP_OFFSET_KEY))
+    stats = analyze_stream(imu, refs, read_truth_file(truth_path, clock='monotonic'),
+                           stamp_offset_ns)
 
     # A jittered board (contract 1.1 timing): every sample is valid and published.
     assert stats.published_fraction >= 0.999, stats.summary()
@@ -205,8 +215,10 @@ def test_the_rings_backlog_is_published_at_start_and_after_a_reboot():
     for boot, first in ((first_boot, 1), (second_boot, 0)):
         seqs = [s for b, s, _ in sink.samples if b == boot]
         assert seqs == list(range(first, first + len(seqs))), (boot, seqs[:5])
-    stamps = np.array([st for _, _, st in sink.samples])
-    truth = np.array([emulator.true_sample_time_ns(s, b) for b, s, _ in sink.samples])
+    # On the monotonic clock: the bridge's and the emulator's offsets to it were taken at
+    # different instants (a wall-clock step between them would otherwise count as error).
+    stamps = np.array([st - worker.host_clock.offset_ns for _, _, st in sink.samples])
+    truth = np.array([emulator.true_sample_monotonic_ns(s, b) for b, s, _ in sink.samples])
     assert np.all(np.diff(stamps) > 0)
     # The backlog is stamped through the fit (held until five sync exchanges exist).
     backlog = np.abs(stamps - truth)[:1500]

@@ -222,8 +222,11 @@ def test_bridge_stamps_keep_their_spacing_across_a_wall_clock_step(jump_s):
     from sgi_bridge.clock_sync import HostClock
     from sgi_bridge.emulator import IntruderEmulator, IntruderEmulatorConfig
 
+    # The wall clock is injected whole (the monotonic clock plus the test's step): a step
+    # of the machine's own wall clock during the test then changes nothing.
     step = [0]
-    clock = HostClock(time.monotonic_ns, lambda: time.time_ns() + step[0])
+    wall_at_start = time.time_ns() - time.monotonic_ns()
+    clock = HostClock(time.monotonic_ns, lambda: time.monotonic_ns() + wall_at_start + step[0])
     emulator = IntruderEmulator(IntruderEmulatorConfig(rate_hz=500, seed=7, drift_ppm=30.0,
                                                        loop_jitter=True)).start()
     sink = _Sink()
@@ -236,8 +239,9 @@ def test_bridge_stamps_keep_their_spacing_across_a_wall_clock_step(jump_s):
         n = len(sink.stamps)
         assert wait_until(lambda: len(sink.stamps) > n + 1500, 30)
         seqs = [s for s, _ in sink.stamps]
-        stamps = np.array([st for _, st in sink.stamps])
-        truth = np.array([emulator.true_sample_time_ns(s, sink.boot_id) for s in seqs])
+        # Both on the monotonic clock (each took its offset to it at its own start).
+        stamps = np.array([st for _, st in sink.stamps]) - clock.offset_ns
+        truth = np.array([emulator.true_sample_monotonic_ns(s, sink.boot_id) for s in seqs])
     finally:
         worker.stop()
         emulator.stop()

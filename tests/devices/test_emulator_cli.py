@@ -31,7 +31,8 @@ def test_intruder_cli_serves_the_contract_and_exits_0(emulator_process, tmp_path
     batch = client.samples(after=0, max_samples=50)
     assert wait_until(lambda: truth_path.is_file() and len(read_truth_file(truth_path)) > 50,
                       timeout=10.0)
-    truth = read_truth_file(truth_path)
+    # On the monotonic clock both processes share (the client's exchanges are timed on it).
+    truth = read_truth_file(truth_path, clock='monotonic')
     for row in batch.rows:
         assert (batch.boot_id, row[0]) in truth
         assert truth[(batch.boot_id, row[0])] <= client.last_exchange.t_recv_ns

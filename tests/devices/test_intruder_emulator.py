@@ -169,12 +169,15 @@ def test_truth_times_are_causal_and_written_to_the_file(intruder_emulator, tmp_p
     exchange = client.last_exchange
     for row in batch.rows:
         # A sample cannot be in a reply before it was taken.
-        assert emulator.true_sample_time_ns(row[0]) <= exchange.t_recv_ns
+        assert emulator.true_sample_monotonic_ns(row[0]) <= exchange.t_recv_ns
     assert wait_until(lambda: len(read_truth_file(truth_path)) >= 101, timeout=5.0)
     truth = read_truth_file(truth_path)
     for row in batch.rows:
         assert truth[(batch.boot_id, row[0])] == emulator.true_sample_time_ns(row[0])
-    assert truth_path.read_text().splitlines()[0] == 'boot_id,seq,host_time_ns'
+    monotonic = read_truth_file(truth_path, clock='monotonic')
+    for row in batch.rows:
+        assert monotonic[(batch.boot_id, row[0])] == emulator.true_sample_monotonic_ns(row[0])
+    assert truth_path.read_text().splitlines()[0] == 'boot_id,seq,host_time_ns,monotonic_ns'
 
 
 def test_calibration_removes_the_sensor_bias(intruder_emulator):

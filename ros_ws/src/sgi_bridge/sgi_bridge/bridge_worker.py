@@ -32,6 +32,7 @@ from sgi_bridge.clock_sync import ClockSync, HostClock
 from sgi_bridge.firmware_client import IntruderClient
 from sgi_bridge.link_state import LinkMonitor, LinkState, ThrottledReporter
 from sgi_bridge.pump_lease import PumpDriver, PumpRequest
+from sgi_bridge.stream_check import STAMP_OFFSET_KEY
 from sgi_bridge.telemetry import ImuSample, ImuScale, TelemetryValidator
 
 #: Battery voltage below which diagnostics warn, V (the firmware cuts the pump at 6.5 V).
@@ -45,6 +46,8 @@ MIN_SYNC_POINTS_TO_STAMP = 5
 #: A wall-clock step (NTP, an operator) larger than this since the bridge started is a
 #: diagnostics warning: the stamps keep the offset taken at start, s.
 WALL_STEP_WARN_S = 0.05
+#: How the diagnostics message names that problem (one of its '; '-separated parts).
+WALL_STEP_PROBLEM = 'host wall clock stepped'
 
 
 class BridgeSink(Protocol):
@@ -597,6 +600,7 @@ class BridgeWorker:
         values['clock sync inconsistent exchanges'] = str(self.clock.inconsistent_sync_points)
         wall_step_s = self.host_clock.wall_step_ns() * 1e-9
         values['wall clock step since start s'] = f'{wall_step_s:.6f}'
+        values[STAMP_OFFSET_KEY] = str(self.host_clock.offset_ns)
         values['firmware version'] = info.fw if info else 'n/a'
         values['boot_id'] = info.boot_id if info else 'n/a'
         values['device'] = self.config.device_url
@@ -639,8 +643,8 @@ class BridgeWorker:
                 problems.append(f'{n} {what} since last report')
         if abs(wall_step_s) > WALL_STEP_WARN_S:
             level = 'ERROR' if level == 'ERROR' else 'WARN'
-            problems.append(f'host wall clock stepped {wall_step_s:+.3f} s since the bridge '
-                            'started; stamps keep the start offset (restart the bridge '
+            problems.append(f'{WALL_STEP_PROBLEM} {wall_step_s:+.3f} s since the bridge '
+                            'started (stamps keep the start offset: restart the bridge '
                             'between trials to take the new one)')
         if speaks_1_0:
             level = 'ERROR' if level == 'ERROR' else 'WARN'

@@ -96,6 +96,30 @@ class HostClock:
         return self.wall_ns() - self.now_ros_ns()
 
 
+#: The clock of :func:`steady_wall_ns`: anchored once per process, on first use.
+_PROCESS_CLOCK = HostClock()
+
+
+def steady_wall_ns() -> int:
+    """Host time, ns: the wall clock as read once in this process, advanced by the monotonic
+    clock since.
+
+    The emulated boards keep time on it: a real board's crystal does not follow a step of
+    the PC's wall clock (NTP, an operator), so neither may its emulator's. Every emulator of
+    one process shares it, so their times compare exactly.
+    """
+    return _PROCESS_CLOCK.now_ros_ns()
+
+
+def steady_wall_offset_ns() -> int:
+    """:func:`steady_wall_ns` minus ``time.monotonic_ns``, ns (constant in a process).
+
+    Subtract it from a time of :func:`steady_wall_ns` to compare with another process on
+    the machine's one monotonic clock.
+    """
+    return _PROCESS_CLOCK.offset_ns
+
+
 class TimestampUnwrapper:
     """Turn the board's wrapping 32-bit ``t_us`` into a monotonic int64 microsecond count.
 

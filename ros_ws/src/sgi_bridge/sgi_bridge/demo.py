@@ -29,7 +29,12 @@ import threading
 import time
 
 from sgi_bridge.errors import DeviceError
-from sgi_bridge.stream_check import StreamStats, analyze_stream, read_truth_file
+from sgi_bridge.stream_check import (
+    STAMP_OFFSET_KEY,
+    StreamStats,
+    analyze_stream,
+    read_truth_file,
+)
 
 _LISTENING = re.compile(r'LISTENING (http://127\.0\.0\.1:\d+)')
 
@@ -127,6 +132,15 @@ def _watch_link_diagnostics(node) -> dict[str, str]:
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     return diagnostics
 
+def _stamp_offset_ns(diagnostics: dict[str, str], bridge: ChildProcess) -> int:
+    """The bridge's stamps minus the monotonic clock, ns, from its diagnostics."""
+    value = diagnostics.get(STAMP_OFFSET_KEY)
+    if value is None or not value.lstrip('-').isdigit():
+        raise RuntimeError(f'the bridge reported no {STAMP_OFFSET_KEY!r} in its diagnostics '
+                           f'(got {value!r}):\n{bridge.output()[-2000:]}')
+    return int(value)
+
+
 def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50.0,
                 jitter_ms: float = 2.0, pump_commands: int = 0, settle_s: float = 1.5,
                 workdir: Path | None = None, log=print,
@@ -222,7 +236,10 @@ def run_session(rate_hz: int = 1000, seconds: float = 5.0, drift_ppm: float = 50
         bridge_code = bridge.stop()
         for proc in reversed(procs):
             proc.stop()  # the emulator flushes its truth file at exit
-        stats = analyze_stream(imu, refs, read_truth_file(truth_path))
+        # On the monotonic clock every process shares: a wall-clock step between the
+        # emulator's and the bridge's starts moves neither the truth nor the stamps.
+        stats = analyze_stream(imu, refs, read_truth_file(truth_path, clock='monotonic'),
+                               _stamp_offset_ns(bridge_diagnostics, bridge))
         return SessionResult(
             stats=stats, rate_hz=rate_hz, seconds=measured_s,
             bridge_cpu_s_per_1000=cpu_used / (stats.received / 1000) if stats.received else None,
@@ -340,8 +357,9 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
         if not recorder.imu:
             raise RuntimeError(f'no samples from the bridge:\n{bridge.output()[-2000:]}')
 
+        # Phases, truth and stamps on the monotonic clock (see run_session).
         def phase(name: str, healthy: bool, fault_s: float | None = None) -> None:
-            start = time.time_ns()
+            start = time.monotonic_ns()
             # The phase being measured, not a wait for a condition.
             if fault_s is not None and fault_s < phase_s:
                 pause.wait(fault_s)
@@ -350,7 +368,7 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
                 pause.wait(phase_s - fault_s)
             else:
                 pause.wait(phase_s)
-            windows.append((name, healthy, start, time.time_ns()))
+            windows.append((name, healthy, start, time.monotonic_ns()))
 
         phase('healthy', True)
         for name, knobs in FAULT_TIMELINE:
@@ -381,6 +399,7 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
             pause.wait(0.05)
         pause.wait(0.5)  # the last time references still in flight
         diagnostics = dict(diagnostics)
+        stamp_offset_ns = _stamp_offset_ns(diagnostics, bridge)
         bridge_code = bridge.stop()
     finally:
         if bridge is not None:
@@ -413,7 +432,7 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
     for k, (boot_id, newest) in enumerate(boots):
         fetched = max((seq for b, seq in stamp_of if b == boot_id), default=-1)
         for seq in range(newest + 1):
-            true_ns = emulator.true_sample_time_ns(seq, boot_id)
+            true_ns = emulator.true_sample_monotonic_ns(seq, boot_id)
             if not (t0 <= true_ns < t_end):
                 continue
             if k < len(boots) - 1 and seq > fetched:
@@ -427,7 +446,7 @@ def run_fault_timeline(rate_hz: int = 500, phase_s: float = 3.0, seed: int = 1,
             stamp = stamp_of.get((boot_id, seq))
             if stamp is not None:
                 figures[1] += 1
-                figures[2].append(abs(stamp - true_ns) * 1e-6)
+                figures[2].append(abs(stamp - stamp_offset_ns - true_ns) * 1e-6)
 
     def pct(values: list[float]) -> tuple[float, float, float]:
         if not values:

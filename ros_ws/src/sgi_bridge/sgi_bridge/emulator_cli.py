@@ -44,7 +44,8 @@ _HELP = {
     'accel_bias_g': 'accelerometer offset X Y Z, g',
     'drift_ppm': 'device clock rate error, ppm (positive: device clock fast)',
     't_us_start': 't_us of the first sample (e.g. 4294000000 to see the 2^32 wrap soon)',
-    'truth_file': 'CSV of boot_id,seq,host_time_ns (time.time_ns) per sample',
+    'truth_file': "CSV of boot_id,seq,host_time_ns,monotonic_ns per sample (the board's steady "
+                  'clock: the wall clock at start, advanced by the monotonic clock)',
     'release_board': 'URL of a release board to poll: the magnet opening is t = 0',
     'reboot_at_s': 'reboot once, this many seconds after start',
     'pause_samples_at_s': 'hold /samples requests from this time after start, s',

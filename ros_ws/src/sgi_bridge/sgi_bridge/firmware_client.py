@@ -1,7 +1,8 @@
 """HTTP clients of the two SGI boards (firmware contract ``shared/esp32_http_api.md``).
 
 Blocking, one request at a time per client (use one client per thread). Every call has a
-timeout, records :attr:`last_exchange` (host clock around the exchange, for clock sync)
+timeout, records :attr:`last_exchange` (host clock around the exchange, for clock sync;
+``time.monotonic_ns`` unless a ``clock_ns`` is given)
 and raises a typed :class:`~sgi_bridge.errors.DeviceError` subclass on any failure.
 """
 
@@ -54,7 +55,7 @@ class _BoardClient:
     expected_device = ''
 
     def __init__(self, base_url: str, token: str | None = None, timeout_s: float = 0.5,
-                 clock_ns: Callable[[], int] = time.time_ns,
+                 clock_ns: Callable[[], int] = time.monotonic_ns,
                  max_body_bytes: int = 4_000_000) -> None:
         parts = urlsplit(base_url)
         if parts.scheme not in ('http', 'https') or not parts.netloc:
@@ -194,7 +195,7 @@ class IntruderClient(_BoardClient):
     expected_device = DEVICE_INTRUDER
 
     def __init__(self, base_url: str, token: str | None = None, timeout_s: float = 0.5,
-                 clock_ns: Callable[[], int] = time.time_ns,
+                 clock_ns: Callable[[], int] = time.monotonic_ns,
                  max_body_bytes: int = 4_000_000) -> None:
         super().__init__(base_url, token, timeout_s, clock_ns, max_body_bytes)
         self._rate_hz_hint = _SLOWEST_RATE_HZ

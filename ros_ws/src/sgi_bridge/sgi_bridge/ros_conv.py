@@ -93,7 +93,8 @@ class ImuStreamRecorder:
     """Subscribe to imu/data_raw and imu/time_reference of a bridge (raw CDR, cheap enough
     for 1 kHz in Python) and record (receive_ns, stamp_ns) and stamp -> (boot_id, seq).
 
-    ``receive_ns`` is ``time.time_ns()`` in the callback (the host clock the truth uses).
+    ``receive_ns`` is ``time.monotonic_ns()`` in the callback (the clock every process of
+    the machine shares, on which :func:`~sgi_bridge.stream_check.analyze_stream` compares).
     """
 
     def __init__(self, node, namespace: str = '', keep_raw: bool = False) -> None:
@@ -111,7 +112,7 @@ class ImuStreamRecorder:
         #: The serialized Imu messages, when ``keep_raw`` (to check every published value).
         self.raw: list[bytes] = []
         self._lock = threading.Lock()
-        self._time_ns = time.time_ns
+        self._time_ns = time.monotonic_ns
 
         def on_imu(data: bytes) -> None:
             recv = self._time_ns()

@@ -3,7 +3,8 @@
 Used by the bridge tests, ``bridge_demo`` and ``bench/bench_bridge.py``. Input: what a
 subscriber saw - per Imu message its receive time and stamp, and from
 ``imu/time_reference`` the ``boot_id:seq`` of each stamp - and the emulator's truth
-(``boot_id,seq,host_time_ns`` lines of ``--truth-file``, or ``true_sample_time_ns``).
+(``boot_id,seq,host_time_ns,monotonic_ns`` lines of ``--truth-file``, or
+``true_sample_monotonic_ns``).
 """
 
 from __future__ import annotations
@@ -15,18 +16,29 @@ from pathlib import Path
 import numpy as np
 
 
-def read_truth_file(path: str | Path) -> dict[tuple[str, int], int]:
-    """``{(boot_id, seq): host_time_ns}`` from an emulator ``--truth-file`` (CSV lines)."""
+def read_truth_file(path: str | Path, clock: str = 'host') -> dict[tuple[str, int], int]:
+    """``{(boot_id, seq): ns}`` from an emulator ``--truth-file`` (CSV lines).
+
+    ``clock`` ``'host'``: the emulator's host time (its steady wall clock); ``'monotonic'``:
+    the machine's monotonic clock (the column an emulator on its default clock writes).
+    """
+    if clock not in ('host', 'monotonic'):
+        raise ValueError(f"clock must be 'host' or 'monotonic', got {clock!r}")
+    column = 2 if clock == 'host' else 3
     truth: dict[tuple[str, int], int] = {}
-    for line in Path(path).read_text().splitlines():
+    for line in Path(path).read_text(encoding='ascii').splitlines():
         parts = line.strip().split(',')
-        if len(parts) != 3 or not parts[1].strip().isdigit():
-            continue  # header or a line cut by the writer being stopped
+        if len(parts) not in (3, 4) or not parts[1].strip().isdigit() or column >= len(parts):
+            continue  # header, a line cut by the writer being stopped, or no such column
         try:
-            truth[(parts[0].strip(), int(parts[1]))] = int(parts[2])
+            truth[(parts[0].strip(), int(parts[1]))] = int(parts[column])
         except ValueError:
             continue
     return truth
+
+
+#: The bridge's diagnostics key of its stamps' offset from the monotonic clock, ns.
+STAMP_OFFSET_KEY = 'stamp offset from monotonic ns'
 
 
 def parse_source(source: str) -> tuple[str, int]:
@@ -78,9 +90,16 @@ def _percentiles(values: list[float]) -> tuple[float, float, float]:
 
 
 def analyze_stream(imu: Iterable[tuple[int, int]], refs: dict[int, tuple[str, int]],
-                   truth: dict[tuple[str, int], int]) -> StreamStats:
+                   truth: dict[tuple[str, int], int], stamp_offset_ns: int = 0) -> StreamStats:
     """``imu``: (receive_ns, stamp_ns) per Imu message in arrival order; ``refs``:
-    stamp_ns -> (boot_id, seq) from imu/time_reference; ``truth``: (boot_id, seq) -> ns."""
+    stamp_ns -> (boot_id, seq) from imu/time_reference; ``truth``: (boot_id, seq) -> ns.
+
+    ``truth`` and the receive times are on one clock; a stamp minus ``stamp_offset_ns`` is
+    on it too. Across processes that clock is the monotonic one: ``truth`` read with
+    ``clock='monotonic'``, :class:`~sgi_bridge.ros_conv.ImuStreamRecorder`'s receive
+    times, and the bridge's ``stamp offset from monotonic ns`` (its diagnostics), so that a
+    step of the wall clock between the processes' starts moves nothing.
+    """
     imu = list(imu)
     seen: dict[tuple[str, int], int] = {}
     not_increasing = 0
@@ -101,7 +120,7 @@ def analyze_stream(imu: Iterable[tuple[int, int]], refs: dict[int, tuple[str, in
         if true_ns is None:
             unmatched += 1
             continue
-        errors_ms.append(abs(stamp_ns - true_ns) * 1e-6)
+        errors_ms.append(abs(stamp_ns - stamp_offset_ns - true_ns) * 1e-6)
         latency_ms.append((recv_ns - true_ns) * 1e-6)
     expected = 0
     by_boot: dict[str, list[int]] = {}

@@ -4,8 +4,9 @@ The device emulators :class:`~sgi_bridge.emulator.IntruderEmulator` and ``Releas
 in this process and ARE the boards: they serve the one firmware model of
 :mod:`sgi_common.firmware` (contract, errors, ring, calibration, pump lease, autonomous mode,
 battery), the same rules the `topics` mode's virtual boards run; the simulation is their
-motion source. The emulator samples at host time (``time.time_ns``)
-while the plant runs in the node's worker thread, so the two are joined by a buffer:
+motion source. The emulator samples at host time (the boards' steady clock,
+:func:`sgi_bridge.clock_sync.steady_wall_ns`) while the plant runs in the node's worker
+thread, so the two are joined by a buffer:
 
 - Plant time is tied to host time at the release: the plant is released at the sample
   boundary P_r when the magnet opens at host time H_r; emulator time t_s after the release
@@ -27,7 +28,8 @@ from __future__ import annotations
 from bisect import bisect_left
 from collections.abc import Callable
 import threading
-import time
+
+from sgi_bridge.clock_sync import steady_wall_ns
 
 from sgi_sim.imu_model import ImuModel, RigidBodySample
 from sgi_sim.sim_clock import NS_PER_S, PlantStepper, StepResult
@@ -43,7 +45,7 @@ class BufferedSimMotion:
     """
 
     def __init__(self, stepper: PlantStepper, imu: ImuModel, delay_s: float,
-                 wait_s: float = 5.0, clock_ns: Callable[[], int] = time.time_ns) -> None:
+                 wait_s: float = 5.0, clock_ns: Callable[[], int] = steady_wall_ns) -> None:
         self._stepper = stepper
         self._imu = imu
         self._delay_ns = round(delay_s * NS_PER_S)

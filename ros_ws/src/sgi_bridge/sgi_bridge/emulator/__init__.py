@@ -7,12 +7,9 @@ the sensor, HTTP and the faults.
 """
 
 from sgi_bridge.emulator.faults import RowFaults, TransportFaults
-from sgi_bridge.emulator.intruder import (
-    IntruderEmulator,
-    IntruderEmulatorConfig,
-    read_truth_file,
-)
+from sgi_bridge.emulator.intruder import IntruderEmulator, IntruderEmulatorConfig
 from sgi_bridge.emulator.release import ReleaseEmulator, ReleaseEmulatorConfig
+from sgi_bridge.stream_check import read_truth_file
 
 __all__ = [
     'IntruderEmulator',

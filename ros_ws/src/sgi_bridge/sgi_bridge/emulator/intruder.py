@@ -40,6 +40,7 @@ from sgi_common.firmware.intruder import (
 from sgi_common.firmware.mpu6050 import Mpu6050Model
 from sgi_common.firmware.wire import API_PREFIX, BUFFER_LEN, FW_INTRUDER, RATES_HZ, U32_MODULUS
 
+from sgi_bridge.clock_sync import steady_wall_ns, steady_wall_offset_ns
 from sgi_bridge.emulator.faults import LoopJitter, LoopSchedule, RowFaults, TransportFaults
 from sgi_bridge.emulator.http_server import (
     JsonHttpServer,
@@ -55,7 +56,7 @@ if TYPE_CHECKING:
     from sgi_bridge.emulator.release import ReleaseEmulator
 
 _log = logging.getLogger(__name__)
-TRUTH_HEADER = 'boot_id,seq,host_time_ns'
+TRUTH_HEADER = 'boot_id,seq,host_time_ns,monotonic_ns'
 TRUTH_FLUSH_S = 0.5
 RELEASE_LINK_WAIT_S = 2.0
 POLL_LOG_EVERY_S = 10.0
@@ -160,12 +161,16 @@ class IntruderEmulator:
 
     def __init__(self, config: IntruderEmulatorConfig | None = None,
                  motion: MotionSource | None = None,
-                 clock_ns: Callable[[], int] = time.time_ns,
+                 clock_ns: Callable[[], int] = steady_wall_ns,
                  release_signal: ReleaseEmulator | str | None = None) -> None:
         self.config = config = config if config is not None else IntruderEmulatorConfig()
         config.validate()
         self.motion: MotionSource = motion if motion is not None else AtRest()
         self._clock_ns = clock_ns
+        #: ``clock_ns`` minus ``time.monotonic_ns`` (ns) on the boards' steady clock; None
+        #: for an injected clock (its times have no monotonic counterpart).
+        self.monotonic_offset_ns = (steady_wall_offset_ns() if clock_ns is steady_wall_ns
+                                    else None)
         seed_seq = np.random.SeedSequence(config.seed)
         imu_seed, boot_seed, fault_seed, row_seed = seed_seq.spawn(4)
         # Spawned after the others so their draws are those of an emulator without jitter.
@@ -351,7 +356,8 @@ class IntruderEmulator:
         return self._period_us
 
     def true_sample_time_ns(self, seq: int, boot_id: str | None = None) -> int:
-        """Host time (``clock_ns``, default ``time.time_ns``) at which sample ``seq`` was taken.
+        """Host time (``clock_ns``, default :func:`~sgi_bridge.clock_sync.steady_wall_ns`) at
+        which sample ``seq`` was taken.
 
         ``boot_id`` selects an earlier boot; default the current one.
         """
@@ -359,6 +365,14 @@ class IntruderEmulator:
         if boot is None:
             raise ConfigValueError('boot_id', boot_id, 'unknown boot of this emulator')
         return boot.host_ns + round(self._read_us(boot, seq) * 1000.0 / self._scale)
+
+    def true_sample_monotonic_ns(self, seq: int, boot_id: str | None = None) -> int:
+        """:meth:`true_sample_time_ns` on the machine's monotonic clock, ns: comparable with
+        any process of the machine, whatever its wall clock did since."""
+        if self.monotonic_offset_ns is None:
+            raise ConfigValueError('clock_ns', 'injected',
+                                   'an injected clock has no monotonic counterpart')
+        return self.true_sample_time_ns(seq, boot_id) - self.monotonic_offset_ns
 
     def sample_t_us(self, seq: int, boot_id: str | None = None) -> int:
         """Device ``t_us`` of sample ``seq`` (mod 2**32)."""
@@ -483,7 +497,9 @@ class IntruderEmulator:
         self.firmware.take_sample(read_us, accel, gyro_raw, dt_s)
         self._tell_motion_the_duty(t_s)
         if self._truth_file is not None:
-            self._truth_lines.append(f'{boot.boot_id},{seq},{host_ns}\n')
+            monotonic = ('' if self.monotonic_offset_ns is None
+                         else str(host_ns - self.monotonic_offset_ns))
+            self._truth_lines.append(f'{boot.boot_id},{seq},{host_ns},{monotonic}\n')
         self._generated.notify_all()
 
     def _on_magnet(self, magnet_on: bool, host_ns: int, force: bool = False) -> None:
@@ -645,15 +661,3 @@ class IntruderEmulator:
         self._advance(now, timeout_s=ROUTE_GENERATION_WAIT_S)
         with self._lock:
             return self._reply(self.firmware.autonomous(self._device_us(now), body), now)
-
-
-def read_truth_file(path: str | Path) -> dict[tuple[str, int], int]:
-    """Read a ``--truth-file`` CSV into {(boot_id, seq): host_time_ns}."""
-    truth: dict[tuple[str, int], int] = {}
-    with open(path, encoding='ascii') as handle:
-        for line in handle:
-            parts = line.strip().split(',')
-            if len(parts) != 3 or not parts[1].isdigit():
-                continue  # the header, or a line cut by a crash
-            truth[(parts[0], int(parts[1]))] = int(parts[2])
-    return truth

@@ -14,12 +14,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
 import threading
-import time
 
 import numpy as np
 from sgi_common.firmware.release import ReleaseFirmware
 from sgi_common.firmware.wire import API_PREFIX, FW_RELEASE, U32_MODULUS
 
+from sgi_bridge.clock_sync import steady_wall_ns
 from sgi_bridge.emulator.faults import TransportFaults
 from sgi_bridge.emulator.http_server import (
     JsonHttpServer,
@@ -61,7 +61,7 @@ class ReleaseEmulator:
     """The release board over HTTP on 127.0.0.1 (``start``/``stop`` or a ``with`` block)."""
 
     def __init__(self, config: ReleaseEmulatorConfig | None = None,
-                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+                 clock_ns: Callable[[], int] = steady_wall_ns) -> None:
         self.config = config = config if config is not None else ReleaseEmulatorConfig()
         config.validate()
         self._clock_ns = clock_ns
