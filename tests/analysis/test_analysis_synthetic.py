@@ -152,9 +152,11 @@ def test_a_bag_ending_at_the_release_is_unusable_trial_data(tmp_path):
     assert str(bag) in str(err.value)
 
 
-REPETITIONS = (SyntheticTrial('off-100'), SyntheticTrial('off-90', amplitude_dps=90.0),
-               SyntheticTrial('thr-100', mode='threshold'),
-               SyntheticTrial('thr-90', mode='threshold', amplitude_dps=90.0))
+# Campaign trial ids: repetition r of each condition ran on bed r (the pairs of paired.csv).
+REPETITIONS = (SyntheticTrial('001_b2-off_r01'),
+               SyntheticTrial('002_b2-off_r02', amplitude_dps=90.0),
+               SyntheticTrial('003_b2-thr70_r01', mode='threshold'),
+               SyntheticTrial('004_b2-thr70_r02', mode='threshold', amplitude_dps=90.0))
 
 
 def campaign(folder: Path) -> dict[str, Path]:
@@ -210,6 +212,22 @@ def test_report_tables_and_summary_on_a_synthetic_campaign(tmp_path):
         assert row['rotation_deg'] == pytest.approx(trial.rotation_deg, abs=1e-9)
         assert row['t0_s'] == trial.trigger_time_s()
         assert row['warnings'] == ''
+        # Every synthetic trial drifts 1.2 cm to the left whatever it turned.
+        roll_cm = 5.0 * math.radians(trial.rotation_deg)
+        assert row['kappa'] == pytest.approx(1.2 / roll_cm, rel=1e-9)
+        assert row['residual_drift_cm'] == pytest.approx(-1.2 + 0.3 * roll_cm, rel=1e-9)
+    paired = {(p['treatment'], p['metric']): p
+              for p in json.loads((out / 'paired.json').read_text())}
+    assert {key[1] for key in paired} == {'rotation_deg', 'drift_cm', 'residual_drift_cm'}
+    rotation = paired[('b2 threshold 70', 'rotation_deg')]
+    differences = [REPETITIONS[2].rotation_deg - REPETITIONS[0].rotation_deg,
+                   REPETITIONS[3].rotation_deg - REPETITIONS[1].rotation_deg]
+    assert rotation['control'] == 'b2 off' and rotation['pairs'] == 2
+    assert rotation['mean_difference'] == pytest.approx(np.mean(differences), rel=1e-9)
+    assert rotation['se'] == pytest.approx(np.std(differences, ddof=1) / math.sqrt(2),
+                                           rel=1e-9)
+    assert paired[('b2 threshold 70', 'drift_cm')]['mean_difference'] == pytest.approx(
+        0.0, abs=1e-9)
     conditions = {c['condition']: c for c in json.loads((out / 'conditions.json').read_text())}
     assert conditions['b2 off']['rotation_deg_mean'] == pytest.approx(
         (REPETITIONS[0].rotation_deg + REPETITIONS[1].rotation_deg) / 2, abs=1e-9)
@@ -220,6 +238,7 @@ def test_report_tables_and_summary_on_a_synthetic_campaign(tmp_path):
     summary = (out / 'summary.md').read_text()
     assert '| b2 off | 2 |' in summary and '| b2 threshold 70 | 2 |' in summary
     assert '2 of 2 threshold trials agree' in summary
+    assert '## Drift against rotation' in summary and '| b2 threshold 70 | b2 off |' in summary
     assert 'max |bias| 0.200 deg/s' in summary
     assert f'`{alien}`: not an SGI trial bag' in summary
     assert set(report.figures) | set(report.skipped_figures) == {'fig4', 'fig3a', 'fig3b',

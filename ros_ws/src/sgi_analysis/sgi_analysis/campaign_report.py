@@ -1,8 +1,11 @@
 """A folder of trial bags -> tables, figures, summary (the ``report`` executable's core).
 
 :func:`build_report` writes into its output directory: ``trials.csv``/``trials.json`` (one
-row per usable trial), ``conditions.csv``/``conditions.json`` (mean, std, n of every metric
-per condition), ``curves.csv`` (mean and std of theta(t), omega(t), Delta x(t), z(t) per
+row per usable trial, with its rolling ratio ``kappa`` and ``residual_drift_cm``: see
+:mod:`sgi_analysis.rolling`), ``paired.csv``/``paired.json`` (every bladder condition minus
+its passive condition on the same beds, mean and standard error),
+``conditions.csv``/``conditions.json`` (mean, std, n of every metric per condition),
+``curves.csv`` (mean and std of theta(t), omega(t), Delta x(t), z(t) per
 condition on a common time base), ``unusable.csv``/``unusable.json`` (every bag that could
 not be used, and why), the figures ``fig4.png``, ``fig3a.png``, ``fig3b.png``, ``fig3c.png``
 and ``summary.md``; it returns the :class:`CampaignReport` (the simulated campaign prints
@@ -25,6 +28,17 @@ from sgi_analysis.aggregate import CURVES, ConditionStats, aggregate
 from sgi_analysis.bag_io import find_bags, load_trial
 from sgi_analysis.errors import AnalysisConfigError, BadBagError
 from sgi_analysis.metrics import TrialResult, analyze_trial
+from sgi_analysis.rolling import (
+    PairedDifference,
+    pair_by_repetition,
+    paired_differences,
+    passive_label,
+    residual_drift_cm,
+    rolling_ratio,
+)
+
+#: Metrics compared bladder-minus-passive on the same beds (paired.csv).
+PAIRED_METRICS = ('rotation_deg', 'drift_cm', 'residual_drift_cm')
 
 FIGURES = ('fig4', 'fig3a', 'fig3b', 'fig3c')
 
@@ -47,6 +61,35 @@ class CampaignReport:
     figures: dict[str, Path] = field(default_factory=dict)
     skipped_figures: dict[str, str] = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
+    paired: list[PairedDifference] = field(default_factory=list)
+
+
+def trial_rows(results: Sequence[TrialResult]) -> list[dict]:
+    """One row per trial: its metrics, ``kappa`` and ``residual_drift_cm``."""
+    rows = []
+    for result in results:
+        row = result.metrics.row()
+        row['kappa'] = rolling_ratio(result.metrics.rotation_deg, result.metrics.drift_cm)
+        row['residual_drift_cm'] = residual_drift_cm(result.metrics.rotation_deg,
+                                                     result.metrics.drift_cm)
+        rows.append(row)
+    return rows
+
+
+def paired_table(rows: Sequence[dict]) -> list[PairedDifference]:
+    """Every bladder condition minus its passive condition, paired by repetition (bed)."""
+    table: list[PairedDifference] = []
+    by_metric = {metric: pair_by_repetition(rows, metric) for metric in PAIRED_METRICS}
+    labels = list(dict.fromkeys(str(row['condition']) for row in rows))
+    for label in labels:
+        control = passive_label(label)
+        if control is None or control not in by_metric[PAIRED_METRICS[0]]:
+            continue
+        for metric in PAIRED_METRICS:
+            table.append(paired_differences(by_metric[metric][label],
+                                            by_metric[metric][control], metric, label,
+                                            control))
+    return table
 
 
 def analyze_folder(folder: Path) -> tuple[list[TrialResult], list[Unusable]]:
@@ -104,6 +147,39 @@ def _fmt(value, digits: int = 2) -> str:
     return 'n/a' if value is None else f'{value:.{digits}f}'
 
 
+def _rolling_markdown(report: CampaignReport) -> list[str]:
+    rows = trial_rows(report.results)
+    lines = ['', '## Drift against rotation', '',
+             'kappa = -dx / (R dtheta) (R = 5 cm; the paper: ~0.3 in every condition) and the '
+             'residual drift dx + 0.3 R dtheta (cm), mean ± standard error over the trials '
+             'where defined (|rotation| >= 2 deg for kappa).', '',
+             '| condition | kappa | n | residual drift cm | n |', '|---|---|---|---|---|']
+    for label in dict.fromkeys(str(row['condition']) for row in rows):
+        cells = []
+        for name in ('kappa', 'residual_drift_cm'):
+            values = [r[name] for r in rows if r['condition'] == label and r[name] is not None]
+            cells.append(_mean_se(values))
+            cells.append(str(len(values)))
+        lines.append(f'| {label} | ' + ' | '.join(cells) + ' |')
+    if report.paired:
+        lines += ['', 'Bladder minus passive on the same beds (repetition r of each condition '
+                  'uses bed r): mean difference ± standard error, pairs.', '',
+                  '| condition | minus | metric | difference | pairs |', '|---|---|---|---|---|']
+        for p in report.paired:
+            lines.append(f'| {p.treatment} | {p.control} | {p.metric} | '
+                         f'{_fmt(p.mean)} ± {_fmt(p.se)} | {p.n} |')
+    return lines
+
+
+def _mean_se(values: Sequence[float]) -> str:
+    if not values:
+        return 'n/a'
+    if len(values) == 1:
+        return f'{values[0]:.2f}'
+    arr = np.asarray(values, dtype=float)
+    return f'{arr.mean():.2f} ± {arr.std(ddof=1) / math.sqrt(arr.size):.2f}'
+
+
 def _summary_markdown(report: CampaignReport, folder: Path) -> str:
     lines = [f'# Campaign report: {folder}', '',
              f'{len(report.results)} usable trial(s), {len(report.unusable)} unusable bag(s), '
@@ -121,6 +197,7 @@ def _summary_markdown(report: CampaignReport, folder: Path) -> str:
         lines.append(f'| {s.label} | {s.n} | {ms("rotation_deg")} | {ms("rotation_imu_deg")} '
                      f'| {ms("drift_cm")} | {ms("z_max_cm")} | {ms("t0_s", 3)} '
                      f'| {ms("peak_omega_dps", 1)} | {ms("settle_time_s", 3)} |')
+    lines += _rolling_markdown(report)
     lines += ['', '## Checks', '']
     disagree = [r.metrics for r in report.results if r.metrics.t0_imu_agrees is False]
     checked = [r.metrics for r in report.results if r.metrics.t0_imu_agrees is not None]
@@ -160,7 +237,10 @@ def build_report(folder: Path | str, output: Path | str) -> CampaignReport:
     results, unusable = analyze_folder(folder)
     stats = aggregate(results)
     report = CampaignReport(output, results, stats, unusable)
-    report.files += _write_table([r.metrics.row() for r in results], output / 'trials')
+    rows = trial_rows(results)
+    report.files += _write_table(rows, output / 'trials')
+    report.paired = paired_table(rows)
+    report.files += _write_table([p.row() for p in report.paired], output / 'paired')
     report.files += _write_table([s.row() for s in stats], output / 'conditions')
     report.files += _write_table([u.__dict__ for u in unusable], output / 'unusable')
     report.files.append(_write_curves(stats, output / 'curves.csv'))
