@@ -12,6 +12,7 @@ from sgi_analysis.rolling import (
     paired_differences,
     passive_label,
     repetition_of,
+    repetition_of_row,
     residual_drift_cm,
     rolling_ratio,
 )
@@ -75,6 +76,10 @@ def test_repetitions_pair_conditions_and_labels_find_their_passive_condition():
     with pytest.raises(ValueError, match='two trials'):
         pair_by_repetition(rows + [{'trial_id': '009_b2-off_r01', 'condition': 'b2 off'}],
                            'drift_cm')
+    # A campaign's bag folder names the repetition when the bag's trial id does not.
+    assert repetition_of_row({'trial_id': 'trial_20261217-193309',
+                              'bag': 'out/bags/004_b2-on_r03/bags/trial_x/trial_x.mcap'}) == 3
+    assert repetition_of_row({'trial_id': 'trial_1', 'bag': 'out/trial_1.mcap'}) is None
     assert passive_label('b2 threshold 70') == 'b2 off'
     assert passive_label('b3 threshold 50 onboard') == 'b3 off'
     assert passive_label('b1 on wall right') == 'b1 off wall right'

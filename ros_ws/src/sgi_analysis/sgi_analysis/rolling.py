@@ -25,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import math
+from pathlib import PurePath
 import re
 
 import numpy as np
@@ -77,6 +78,20 @@ def repetition_of(trial_id: str) -> int | None:
     """
     match = _REPETITION.search(trial_id)
     return int(match.group(1)) if match else None
+
+
+def repetition_of_row(row: dict) -> int | None:
+    """The repetition of a per-trial row: from its ``trial_id``, else from the nearest
+    folder of its ``bag`` path that names one (a campaign keeps each trial's bags in
+    ``bags/<campaign trial id>/``, while the bag's own trial id is the runner's)."""
+    found = repetition_of(str(row.get('trial_id', '')))
+    if found is not None:
+        return found
+    for part in reversed(PurePath(str(row.get('bag', ''))).parts[:-1]):
+        found = repetition_of(part)
+        if found is not None:
+            return found
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,12 +148,13 @@ def paired_differences(treatment: dict, control: dict, metric: str = '',
 def pair_by_repetition(rows: Sequence[dict], metric: str,
                        key: Callable[[dict], object] | None = None) -> dict[str, dict]:
     """Condition label -> {pair key: metric value} of per-trial rows (``trial_id``,
-    ``condition`` and ``metric`` columns); the key defaults to the trial's repetition.
+    ``condition`` and ``metric`` columns); the key defaults to the trial's repetition
+    (:func:`repetition_of_row`).
 
     A row whose key is None is left out; two rows of one condition with the same key raise
     ValueError (the pairing would be ambiguous).
     """
-    key = key if key is not None else (lambda row: repetition_of(str(row['trial_id'])))
+    key = key if key is not None else repetition_of_row
     out: dict[str, dict] = {}
     for row in rows:
         pair_key = key(row)
