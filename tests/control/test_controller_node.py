@@ -17,6 +17,9 @@ PERIOD_NS = 2_000_000  # 500 Hz, the firmware's default rate
 CROSSING_INDEX = 35    # omega_dps = 2 k + 1: 69 deg/s at k = 34, 71 deg/s at k = 35
 
 
+BRIDGE_STATUS = 'sgi_bridge: intruder link'
+
+
 class ControllerHarness:
     """Topics and services of one controller_node, seen from the test node.
 
@@ -129,11 +132,11 @@ class ControllerHarness:
                           and self.release_pub.get_subscription_count() >= 1, timeout)
         assert wait_until(lambda: len(self.snapshot('states')) >= 1, timeout)
 
-    def diagnostic(self, key: str) -> str | None:
-        """Newest value of ``key`` in the controller's diagnostics status."""
+    def diagnostic(self, key: str, status_name: str = 'sgi_control: controller') -> str | None:
+        """Newest value of ``key`` in a diagnostics status (default: the controller's)."""
         for msg in reversed(self.snapshot('diagnostics')):
             for status in msg.status:
-                if status.name == 'sgi_control: controller':
+                if status.name == status_name:
                     for pair in status.values:
                         if pair.key == key:
                             return pair.value
@@ -258,6 +261,7 @@ def test_onboard_arms_the_real_bridge_and_agrees_with_the_device_trigger(
         launcher, ros_node, intruder_emulator):
     """Emulated board -> real bridge_node -> controller_node, onboard."""
     from sgi_bridge.motion import ScriptedRotation
+    from sgi_bridge.stream_check import STAMP_OFFSET_KEY
 
     motion = ScriptedRotation()
     board = intruder_emulator(motion=motion, rate_hz=500, noise=False, seed=3)
@@ -271,9 +275,14 @@ def test_onboard_arms_the_real_bridge_and_agrees_with_the_device_trigger(
     armed = harness.arm()
     assert armed.success, armed.message
     assert wait_until(lambda: board.pump_duty == 0.0 and board.triggered is None, 5)
+    # The release instant goes out on the bridge's time scale (its stamps' offset from the
+    # monotonic clock): the board's host time is this process's steady clock, anchored at
+    # another moment, and a step of the wall clock in between would shift t0 by the step.
+    assert wait_until(lambda: harness.diagnostic(STAMP_OFFSET_KEY, BRIDGE_STATUS), 10)
+    bridge_offset_ns = int(harness.diagnostic(STAMP_OFFSET_KEY, BRIDGE_STATUS))
     board.release_now()
-    release_ns = board.release_host_ns
-    harness.publish_release(release_ns)
+    harness.publish_release(board.release_host_ns - board.monotonic_offset_ns
+                            + bridge_offset_ns)
     assert wait_until(lambda: harness.snapshot('triggers'), 15), 'no controller/trigger'
     record = harness.snapshot('triggers')[0]
     assert record['source'] == 'device' and record['placement'] == 'onboard'
