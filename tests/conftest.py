@@ -22,6 +22,7 @@ pytest_plugins = [
     'fixtures.lab_graph',
     'fixtures.processes',
     'fixtures.ros',
+    'fixtures.wall_clock',
 ]
 
 

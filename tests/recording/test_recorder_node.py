@@ -28,7 +28,7 @@ def _start_recorder(launcher, out_dir: Path, **extra):
 
 
 def test_start_stop_records_every_message_in_order_with_both_times(launcher, ros_node,
-                                                                   tmp_path):
+                                                                   tmp_path, wall_steps):
     proc = _start_recorder(launcher, tmp_path / 'bags')
     driver = RecorderDriver(ros_node)
     node = ros_node.node
@@ -81,11 +81,14 @@ def test_start_stop_records_every_message_in_order_with_both_times(launcher, ros
         assert len(got) == stopped['messages']
     decoded = read_mcap_ros2(bag_dir)
     by_index = {sample_index(m.msg): m for m in decoded if m.topic == '/imu/data_raw'}
+    # Wall-clock stamps of two processes: ordered up to the steps the machine's wall clock
+    # took meanwhile (0 on a steady clock).
+    slack = wall_steps.total_ns()
     for index, before, after in driver.published:
         m = by_index[index]
         # publish_time is the DDS source timestamp, log_time the receive time.
-        assert before <= m.publish_time_ns <= after, index
-        assert m.publish_time_ns <= m.log_time_ns, index
+        assert before - slack <= m.publish_time_ns <= after + slack, (index, slack)
+        assert m.publish_time_ns <= m.log_time_ns + slack, (index, slack)
     records = mcap_metadata(bag_dir)
     assert records['trial_condition']['ballast'] == '2'
     info = records['recording_info']
