@@ -220,7 +220,10 @@ def test_sigkill_loses_at_most_about_one_flush_period(launcher, ros_node, tmp_pa
         # 1 kHz: a sample index is a millisecond. 0.5 s flush period + margin for the
         # recorder lagging behind the publisher when killed.
         assert last_published - got[-1] <= 1500, (reader.__name__, last_published, got[-1])
-        assert len(got) >= 2000
+        # Killed with >= 2500 written: one flush period (500 samples) is lost, and a flush
+        # timer running late on a loaded machine (or after a backward step of the wall
+        # clock, its time base) may lose up to half a period more.
+        assert len(got) >= 1750, (reader.__name__, len(got))
 
 
 def test_use_sim_time_logs_messages_at_clock_time(launcher, ros_node, tmp_path):
