@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
-import math
 import os
 from pathlib import Path
 import statistics
@@ -70,15 +69,6 @@ def _trial(job: tuple[str, int, str, int, str, float, float | None]) -> dict:
                 'final_rotation_deg', 'drift_m', 'z_max_m', 't0_s', 'dt_s', 'wall_s')}}
 
 
-def _mean_se(values: list[float], digits: int) -> str:
-    if not values:
-        return 'n/a'
-    if len(values) == 1:
-        return f'{values[0]:.{digits}f}'
-    se = statistics.stdev(values) / math.sqrt(len(values))
-    return f'{statistics.mean(values):.{digits}f} ± {se:.{digits}f}'
-
-
 def _std(values: list[float], digits: int) -> str:
     return f'{statistics.stdev(values):.{digits}f}' if len(values) > 1 else 'n/a'
 
@@ -91,6 +81,7 @@ def main() -> int:
     p.add_argument('--no-write', action='store_true')
     args = p.parse_args()
     from _report import update_section
+    from sgi_analysis.rolling import format_mean_se
     from sgi_dem.bed import get_bed
     from sgi_dem.scene import default_scene
 
@@ -138,14 +129,14 @@ def main() -> int:
                     cells.append(f'{statistics.mean(values):.{digits}f} (bed-to-bed std '
                                  f'{_std(values, digits)})')
                 else:
-                    cells.append(_mean_se([scale * (r[key] - by[(label, r['seed'],
+                    cells.append(format_mean_se([scale * (r[key] - by[(label, r['seed'],
                                                                 'default')][key])
                                            for r in mine], digits))
             if mode == 'threshold' and variant != 'default':
                 t0 = [r['t0_s'] - by[(label, r['seed'], 'default')]['t0_s'] for r in mine
                       if r['t0_s'] is not None
                       and by[(label, r['seed'], 'default')]['t0_s'] is not None]
-                cells.append(_mean_se(t0, 4))
+                cells.append(format_mean_se(t0, 4))
             elif mode == 'threshold':
                 t0 = [r['t0_s'] for r in mine if r['t0_s'] is not None]
                 cells.append(f'{statistics.mean(t0):.4f}' if t0 else 'n/a')

@@ -30,6 +30,7 @@ from sgi_analysis.errors import AnalysisConfigError, BadBagError
 from sgi_analysis.metrics import TrialResult, analyze_trial
 from sgi_analysis.rolling import (
     PairedDifference,
+    format_mean_se,
     pair_by_repetition,
     paired_differences,
     passive_label,
@@ -62,6 +63,8 @@ class CampaignReport:
     skipped_figures: dict[str, str] = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
     paired: list[PairedDifference] = field(default_factory=list)
+    #: trials.csv's rows (:func:`trial_rows`).
+    trial_rows: list[dict] = field(default_factory=list)
 
 
 def trial_rows(results: Sequence[TrialResult]) -> list[dict]:
@@ -148,7 +151,7 @@ def _fmt(value, digits: int = 2) -> str:
 
 
 def _rolling_markdown(report: CampaignReport) -> list[str]:
-    rows = trial_rows(report.results)
+    rows = report.trial_rows
     lines = ['', '## Drift against rotation', '',
              'kappa = -dx / (R dtheta) (R = 5 cm; the paper: ~0.3 in every condition) and the '
              'residual drift dx + 0.3 R dtheta (cm), mean ± standard error over the trials '
@@ -158,7 +161,7 @@ def _rolling_markdown(report: CampaignReport) -> list[str]:
         cells = []
         for name in ('kappa', 'residual_drift_cm'):
             values = [r[name] for r in rows if r['condition'] == label and r[name] is not None]
-            cells.append(_mean_se(values))
+            cells.append(format_mean_se(values))
             cells.append(str(len(values)))
         lines.append(f'| {label} | ' + ' | '.join(cells) + ' |')
     if report.paired:
@@ -169,15 +172,6 @@ def _rolling_markdown(report: CampaignReport) -> list[str]:
             lines.append(f'| {p.treatment} | {p.control} | {p.metric} | '
                          f'{_fmt(p.mean)} ± {_fmt(p.se)} | {p.n} |')
     return lines
-
-
-def _mean_se(values: Sequence[float]) -> str:
-    if not values:
-        return 'n/a'
-    if len(values) == 1:
-        return f'{values[0]:.2f}'
-    arr = np.asarray(values, dtype=float)
-    return f'{arr.mean():.2f} ± {arr.std(ddof=1) / math.sqrt(arr.size):.2f}'
 
 
 def _summary_markdown(report: CampaignReport, folder: Path) -> str:
@@ -237,7 +231,7 @@ def build_report(folder: Path | str, output: Path | str) -> CampaignReport:
     results, unusable = analyze_folder(folder)
     stats = aggregate(results)
     report = CampaignReport(output, results, stats, unusable)
-    rows = trial_rows(results)
+    report.trial_rows = rows = trial_rows(results)
     report.files += _write_table(rows, output / 'trials')
     report.paired = paired_table(rows)
     report.files += _write_table([p.row() for p in report.paired], output / 'paired')

@@ -94,6 +94,24 @@ def repetition_of_row(row: dict) -> int | None:
     return None
 
 
+def mean_se(values: Sequence[float]) -> tuple[float | None, float | None]:
+    """(mean, standard error of the mean) of ``values``; SE None below 2 values, both None
+    for none."""
+    if len(values) == 0:
+        return None, None
+    arr = np.asarray(values, dtype=float)
+    se = float(np.std(arr, ddof=1) / math.sqrt(arr.size)) if arr.size > 1 else None
+    return float(arr.mean()), se
+
+
+def format_mean_se(values: Sequence[float], digits: int = 2) -> str:
+    """``mean ± SE`` of ``values`` (just the value for one, ``n/a`` for none)."""
+    mean, se = mean_se(values)
+    if mean is None:
+        return 'n/a'
+    return f'{mean:.{digits}f}' if se is None else f'{mean:.{digits}f} ± {se:.{digits}f}'
+
+
 @dataclass(frozen=True, slots=True)
 class PairedDifference:
     """Treatment minus control of one metric over the pairs found (units of the metric).
@@ -139,10 +157,9 @@ def paired_differences(treatment: dict, control: dict, metric: str = '',
     if not diffs:
         return PairedDifference(metric, treatment_label, control_label, None, None, 0, (),
                                 unpaired)
-    arr = np.asarray(diffs)
-    se = float(np.std(arr, ddof=1) / math.sqrt(arr.size)) if arr.size > 1 else None
-    return PairedDifference(metric, treatment_label, control_label, float(arr.mean()), se,
-                            int(arr.size), tuple(pairs), unpaired)
+    mean, se = mean_se(diffs)
+    return PairedDifference(metric, treatment_label, control_label, mean, se, len(diffs),
+                            tuple(pairs), unpaired)
 
 
 def pair_by_repetition(rows: Sequence[dict], metric: str,
