@@ -18,8 +18,12 @@ def test_http_mode_real_bridge_controller_release(launcher, ros_node, tmp_path):
     from std_msgs.msg import Float32, String
 
     graph = LabGraph(launcher, ros_node, tmp_path / 'bags')
+    # The plant computes for 3 s after the release, not the 0.8 s a trial needs: the pump
+    # command's trip (bridge poll, controller, bridge, HTTP) must land inside that window for
+    # the bladder to grow, and on a loaded 2-core machine it can take longer than the 0.66 s
+    # between the profile's threshold crossing (0.14 s) and 0.8 s.
     sim = launcher.ros_run('sgi_sim', 'sim_node', params={
-        'interface': 'http', 'plant': 'scripted', 'seed': 3, 'physics_duration_s': 0.8})
+        'interface': 'http', 'plant': 'scripted', 'seed': 3, 'physics_duration_s': 3.0})
     intruder_url = sim.wait_for_output(r'INTRUDER_URL (http://\S+)', timeout=60).group(1)
     release_url = sim.wait_for_output(r'RELEASE_URL (http://\S+)').group(1)
     imu = TopicLog(ros_node, Imu, 'imu/data_raw', sensor_qos())
@@ -49,7 +53,12 @@ def test_http_mode_real_bridge_controller_release(launcher, ros_node, tmp_path):
     # The trial: the bridge's samples show the rotation, the controller triggers on them,
     # its pump command goes over HTTP to the emulated board and into the plant.
     assert wait_until(lambda: triggers.snapshot(), timeout=30), sim.output()[-2000:]
-    assert wait_until(lambda: any(m.data > 5e-3 for m in radius.snapshot()), timeout=30)
+    assert wait_until(lambda: any(m.data > 5e-3 for m in radius.snapshot()), timeout=30), (
+        'bladder never grew; sim diagnostics: '
+        f"duty {diagnostic_value(diagnostics, 'sgi_sim: sim node', 'pump_duty')}, "
+        f"late commands {diagnostic_value(diagnostics, 'sgi_sim: sim node', 'late_commands')}, "
+        f"frozen {diagnostic_value(diagnostics, 'sgi_sim: sim node', 'plant_frozen')}; "
+        f'trigger {triggers.snapshot()[-1].data}')
     # (Topics arrive independently: under load the IMU backlog may trail the trigger.)
     assert wait_until(lambda: max(abs(m.angular_velocity.z) for m in imu.snapshot())
                       >= math.radians(70.0), timeout=30)
