@@ -1,15 +1,16 @@
 """Hard cases on invariants: a fast impact onto a grain chain, the intruder and its bubble
 across the periodic seam, momentum with an offset centre of mass, the neighbour skin
 against a rebuild every step, deflation and regrowth of the bladder, and a restart in the
-middle of an inflation.
+middle of an inflation, a grain pinched between the rim and a bubble growing at 1x and 10x.
 
-Tolerances: the impact either runs with every overlap under the guard or trips the guard
-with a typed error, and no grain ever passes through the floor or the intruder; the seam:
+Tolerances: the impact trips the overlap guard with a typed error before any grain has
+passed through the floor or the intruder; the seam:
 the same intruder forces and motion for shifted copies to 1e-9 (relative), the summation
 order being the only difference; linear momentum to 1e-12 of the momentum scale, angular
 momentum to 2e-5 (see the test: the tangential force acts at each body's own surface point,
 a loss of f_t * overlap per contact that does not shrink with dt); skin and restart:
-bit-identical.
+bit-identical; the pinched grain: the energy balance closed to 1e-9 of the bubble's input,
+the grain's kinetic energy within that input.
 """
 
 import io
@@ -237,3 +238,36 @@ def test_deflation_clears_the_bubble_contact_histories_and_the_bubble_regrows():
     regrown = eng.intruder_state()
     assert regrown.bladder_radius > 3e-3 and math.isfinite(regrown.torque)
     assert all(math.isfinite(v) for v in eng.energies().values())
+
+
+@pytest.mark.parametrize('speed', [1.0, 10.0])
+def test_a_grain_pinched_by_the_growing_bubble_gets_no_more_than_its_input_work(speed):
+    """A lone grain in the crook between the rim and the bubble, no gravity, no plates; the
+    bubble grows from 2 to 7 mm in 0.1 s / speed (10x: 0.5 m/s) and throws the grain out.
+    The energy balance closes (drift below 1e-9 of the input), nothing is dissipated
+    negatively, and the grain leaves with at most the bubble's input work, and at a speed
+    of the order of the growth speed."""
+    r, rb0, rb1 = 2e-3, 2e-3, 7e-3
+    cx, cy = 0.1, 0.1
+    # touching the disk (centre distance R + r) and the bubble on its rim at angle 0
+    a, b = R_INTRUDER + r, rb0 + r
+    xg = (a * a - b * b + R_INTRUDER ** 2) / (2 * R_INTRUDER)
+    grains = GrainSet.at_rest([[cx + xg, cy + math.sqrt(a * a - xg * xg) + 1e-6]], [r],
+                              20 * sphere_mass([r]))
+    body = IntruderBody(x=cx, y=cy, mass=M_INTRUDER, inertia_com=I_INTRUDER,
+                        bladder_angle=0.0, bladder_radius=rb0)
+    cfg = EngineConfig(gravity=0.0, plate_friction_enabled=False, output_every=0)
+    eng = Engine(cfg, grains, Walls(width=0.2), intruder=body)
+    eng.freeze_intruder(True)
+    t_grow = 0.1 / speed
+    eng.set_bladder_radius(rb1)
+    eng.step(int(t_grow / eng.dt))
+    eng.step(int(0.002 / eng.dt))
+    en = eng.energies()
+    grain_speed = float(np.hypot(*eng.grains.vel[0]))
+    assert eng.intruder_state().bladder_radius == pytest.approx(rb1)
+    assert en['input_work'] > 0.0 and en['kinetic'] > 0.0, 'the grain was not pushed'
+    assert abs(en['drift']) <= 1e-9 * en['input_work'], en
+    assert en['dissipated'] >= 0.0, en
+    assert en['kinetic'] <= en['input_work'], en
+    assert grain_speed < 3.0 * (rb1 - rb0) / t_grow, grain_speed

@@ -1023,12 +1023,11 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
                     b.ramp_k += 1.0
                 f = min(b.ramp_k / b.ramp_n, 1.0)
                 b.bladder_radius = b.ramp_from + (b.ramp_to - b.ramp_from) * f
-            # work done by the growing bladder on the grains (input)
-            t.input_work += b.bladder_fn * (b.bladder_radius - rb_old)
             if math.hypot(cx1 - cx0, cy1 - cy0) > skin_half:
                 return (ST_DISPLACEMENT, k, nsamp, WHO_INTRUDER, -1,
                         math.hypot(cx1 - cx0, cy1 - cy0))
         # ---- forces at t + dt, second half kick of the grains
+        bladder_fn_old = b.bladder_fn
         et_old = t.elastic_tangential
         ep_old = t.elastic_plate
         en_old = t.elastic_normal
@@ -1045,8 +1044,13 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
         t.elastic_normal = red.elastic_normal
         t.elastic_plate = red.elastic_plate
         t.plate_work += -red.plate_power * dt - (red.elastic_plate - ep_old)
+        # Work of the growing bladder on the grains (input; trapezoid, like contact_power).
+        # The grains' contact power already contains it (their contact points move with the
+        # bladder's surface), so it is added back here: what remains is dissipation.
+        grow_work = 0.5 * (bladder_fn_old + b.bladder_fn) * (b.bladder_radius - rb_old)
+        t.input_work += grow_work
         # everything the contacts did not store: second order, closes the energy balance
-        t.dissipated += -red.contact_power * dt - (
+        t.dissipated += -red.contact_power * dt + grow_work - (
             red.elastic_tangential + red.elastic_normal + red.elastic_plate - et_old - en_old
             - ep_old)
         # friction (sliding + tangential damping + stiffness change) is the remainder
