@@ -270,4 +270,8 @@ def test_a_grain_pinched_by_the_growing_bubble_gets_no_more_than_its_input_work(
     assert abs(en['drift']) <= 1e-9 * en['input_work'], en
     assert en['dissipated'] >= 0.0, en
     assert en['kinetic'] <= en['input_work'], en
+    # The contact damping sees the bubble's surface move (the overlap grows with it): its
+    # first-order tally stays within the whole dissipated energy (1.4 % over at 1x, 4 % at
+    # 10x). Blind to the growth it read 4.6x and 6.6x the dissipated energy.
+    assert en['damping_work'] <= 1.1 * en['dissipated'], en
     assert grain_speed < 3.0 * (rb1 - rb0) / t_grow, grain_speed

@@ -245,7 +245,7 @@ def body_pose(body, dt):
                     bladder_half_x=chx + dist * math.cos(angh),
                     bladder_half_y=chy + dist * math.sin(angh), radius=b.radius,
                     bladder_radius=b.bladder_radius, com_x=b.com_x, com_y=b.com_y, vx=b.vx,
-                    vy=b.vy, omega=b.omega, mass=b.mass)
+                    vy=b.vy, omega=b.omega, mass=b.mass, bladder_rate=b.bladder_rate)
 
 
 @njit(cache=True, error_model='numpy')
@@ -310,6 +310,7 @@ def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
                 chx = disk_half_x
                 chy = disk_half_y
                 rr = radius
+                surface_rate = 0.0
             else:
                 rr = bladder_radius
                 if rr <= 0.0:
@@ -319,6 +320,7 @@ def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
                 ccy = bladder_y
                 chx = bladder_half_x
                 chy = bladder_half_y
+                surface_rate = pose.bladder_rate
             dx = pos[k, 0] - ccx
             dy = pos[k, 1] - ccy
             if periodic:
@@ -338,8 +340,9 @@ def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
             # body surface point relative to the centre of mass
             rx = ccx - com_x + rr * nx
             ry = ccy - com_y + rr * ny
-            vpx = body_vx - body_om * ry
-            vpy = body_vy + body_om * rx
+            # a growing bladder's surface moves outwards too: the overlap grows with it
+            vpx = body_vx - body_om * ry + surface_rate * nx
+            vpy = body_vy + body_om * rx + surface_rate * ny
             vrx = vel[k, 0] - vpx
             vry = vel[k, 1] - vpy
             wsum = rad[k] * om[k]
@@ -407,7 +410,8 @@ def body_walls(body, pose, law, settings, update):
     """Intruder disk and bladder against floor and side walls (serial; 6 contacts at most).
 
     Returns (fx, fy, torque about the com, damping power, tangential power, elastic
-    tangential, elastic normal, largest overlap / disk radius)."""
+    tangential, elastic normal, largest overlap / disk radius, sum of the bladder's normal
+    forces on the walls)."""
     b = body[0]
     fx_sum = 0.0
     fy_sum = 0.0
@@ -417,16 +421,19 @@ def body_walls(body, pose, law, settings, update):
     et_sum = 0.0
     en_sum = 0.0
     ov_max = 0.0
+    fn_bladder = 0.0
     nwall = 3 if settings.side_walls else 1
     for part in range(2):
         if part == 0:
             ccx = pose.disk_x
             ccy = pose.disk_y
             rr = pose.radius
+            surface_rate = 0.0
         else:
             rr = pose.bladder_radius
             ccx = pose.bladder_x
             ccy = pose.bladder_y
+            surface_rate = pose.bladder_rate
         for w in range(3):
             hidx = 3 * part + w
             if w >= nwall or rr <= 0.0:
@@ -450,11 +457,14 @@ def body_walls(body, pose, law, settings, update):
                 continue
             rx = ccx - pose.com_x - rr * nx
             ry = ccy - pose.com_y - rr * ny
-            vpx = pose.vx - pose.omega * ry
-            vpy = pose.vy + pose.omega * rx
+            # the contact point moves towards the wall (-n) as the bladder grows
+            vpx = pose.vx - pose.omega * ry - surface_rate * nx
+            vpy = pose.vy + pose.omega * rx - surface_rate * ny
             fn, ft, s, en, et, pd, pt = _contact(nx, ny, nx, ny, delta, vpx, vpy, 0.0,
                                                  rr, pose.mass, b.wall_hist[hidx], law, update)
             b.wall_hist[hidx] = s
+            if part == 1:
+                fn_bladder += fn
             fx = fn * nx - ft * ny
             fy = fn * ny + ft * nx
             fx_sum += fx
@@ -467,7 +477,7 @@ def body_walls(body, pose, law, settings, update):
             ov = delta / pose.radius
             if ov > ov_max:
                 ov_max = ov
-    return fx_sum, fy_sum, tq_sum, pd_sum, pt_sum, et_sum, en_sum, ov_max
+    return fx_sum, fy_sum, tq_sum, pd_sum, pt_sum, et_sum, en_sum, ov_max, fn_bladder
 
 
 @njit(cache=True, error_model='numpy')
@@ -816,7 +826,7 @@ def compute_forces(grains, pairs, near, walls, body, law, settings, update, kick
     if present:
         pose = body_pose(body, settings.dt)
         body_pass(grains, near, pose, law, settings, update, body_part)
-        bw_fx, bw_fy, bw_tq, bw_pd, bw_pt, bw_et, bw_en, bw_ov = body_walls(
+        bw_fx, bw_fy, bw_tq, bw_pd, bw_pt, bw_et, bw_en, bw_ov, bw_fnb = body_walls(
             body, pose, law, settings, update)
     else:
         for c in range(NCHUNK):
@@ -840,6 +850,7 @@ def compute_forces(grains, pairs, near, walls, body, law, settings, update, kick
         bw_et = 0.0
         bw_en = 0.0
         bw_ov = 0.0
+        bw_fnb = 0.0
     if parallel:
         grain_pass(grains, pairs, near, walls, law, settings, update, kick, grain_part)
     else:
@@ -897,7 +908,7 @@ def compute_forces(grains, pairs, near, walls, body, law, settings, update, kick
     fy = bw_fy
     tq = bw_tq
     tqb = 0.0
-    fnb = 0.0
+    fnb = bw_fnb
     if present:
         nf = near.force
         nbt = near.body_torque
@@ -1023,6 +1034,7 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
                     b.ramp_k += 1.0
                 f = min(b.ramp_k / b.ramp_n, 1.0)
                 b.bladder_radius = b.ramp_from + (b.ramp_to - b.ramp_from) * f
+            b.bladder_rate = (b.bladder_radius - rb_old) / dt
             if math.hypot(cx1 - cx0, cy1 - cy0) > skin_half:
                 return (ST_DISPLACEMENT, k, nsamp, WHO_INTRUDER, -1,
                         math.hypot(cx1 - cx0, cy1 - cy0))

@@ -192,7 +192,8 @@ class BodyPose(NamedTuple):
 
     disk_x/y and bladder_x/y: centres at the full step; *_half_x/y: at the half step (for
     the synchronized history increment); radius, bladder_radius; com_x/y: centre of mass;
-    vx, vy: its velocity; omega; mass.
+    vx, vy: its velocity; omega; mass; bladder_rate: the bladder surface's outward speed
+    from its growth (m/s), part of every bladder contact's normal relative velocity.
     """
 
     disk_x: float
@@ -211,6 +212,7 @@ class BodyPose(NamedTuple):
     vy: float
     omega: float
     mass: float
+    bladder_rate: float
 
 
 class Reduced(NamedTuple):
@@ -270,11 +272,12 @@ BODY_FIELDS = (
     ('fy_prev', 'same, y (N)'), ('torque_prev', 'contact torque of the previous one (N m)'),
     ('bladder_overlap', 'worst grain overlap on the bladder / grain radius'),
     ('stalled_steps', 'steps the bladder growth paused'),
+    ('bladder_rate', 'bladder radius growth over the last step / dt (m/s)'),
 )
 BODY_SIZE = 48
 BODY_DTYPE = np.dtype(
     [(name, np.float64, (6,)) if name == 'wall_hist' else (name, np.float64)
-     for name, _ in BODY_FIELDS] + [('_spare', np.float64, (6,))])
+     for name, _ in BODY_FIELDS] + [('_spare', np.float64, (5,))])
 
 # The energy tallies (J unless noted), one record; layout of the saved float64 vector.
 TALLY_FIELDS = (
