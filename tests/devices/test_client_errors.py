@@ -339,8 +339,16 @@ class _RawBodyServer:
                 connection.sendall(self._head + self._body)
 
     def close(self) -> None:
+        import socket
+
+        # close() alone does not wake a thread blocked in accept() on Linux: shutdown does.
+        try:
+            self._listener.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass  # not connected, on some platforms: close() is then enough
         self._listener.close()
         self._thread.join(timeout=5.0)
+        assert not self._thread.is_alive(), 'the raw server thread did not end'
 
 
 HUGE_INTEGER = b'1' * 5000  # past Python's 4300-digit int conversion limit: ValueError
