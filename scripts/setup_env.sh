@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create or refresh .venv and the colcon install tree; do nothing when both are current.
+# Create or refresh .venv and the colcon install tree (nothing to do when both are current),
+# then compile the DEM engine's numba kernels into their cache (about 1 s when it is warm).
 # "Current" means: the pins file and every package's build inputs (package.xml, setup.py,
 # setup.cfg, resource/, config/) hash to the stamp written by the last successful run.
 set -euo pipefail
@@ -48,3 +49,12 @@ if [ ! -f "$ws/install/setup.bash" ] || [ "$(cat "$ws/.sgi_build" 2>/dev/null)" 
     )
     echo "$build_hash" > "$ws/.sgi_build"
 fi
+
+# The engine's numba kernels compile on their first call (about a minute on 2 cores) into a
+# cache beside their source. Compile them here so that the first trial, pour or test does not
+# wait; with the cache current this takes about a second, after a kernel edit it recompiles.
+(
+    # shellcheck disable=SC1091
+    source "$top/scripts/env.sh"
+    python -m sgi_dem.cli compile_kernels
+) >&2 || { echo '[setup] compiling the engine kernels failed' >&2; exit 1; }

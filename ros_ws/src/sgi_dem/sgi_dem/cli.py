@@ -9,6 +9,8 @@
 - ``python -m sgi_dem.cli campaign --seeds 0 1 2 --out runs/campaign.json`` : ballast 1, 2, 3
   x passive / threshold 70 deg/s, the results table of docs/SIMULATION.md.
 - ``python -m sgi_dem.cli calibrate ...`` : see sgi_dem.calibration.
+- ``python -m sgi_dem.cli compile_kernels`` : compile the engine's numba kernels into their
+  on-disk cache (scripts/setup_env.sh runs it; about 1 s once the cache is warm).
 """
 
 from __future__ import annotations
@@ -241,10 +243,22 @@ def table_main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def compile_kernels_main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog='python -m sgi_dem.cli compile_kernels',
+        description="Compile the DEM engine's numba kernels into numba's on-disk cache.")
+    parser.parse_args(argv)
+    from sgi_dem.engine.compile import compile_kernels
+
+    print(f'engine kernels compiled or loaded from the cache in {compile_kernels():.1f} s')
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {'prepare_bed': prepare_bed_main, 'trial': trial_main,
-                'campaign': campaign_main, 'table': table_main}
+                'campaign': campaign_main, 'table': table_main,
+                'compile_kernels': compile_kernels_main}
     try:
         from sgi_dem.calibration import calibrate_main
 
