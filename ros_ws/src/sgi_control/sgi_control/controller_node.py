@@ -85,6 +85,12 @@ HEARTBEAT_STALL_S = 1.0
 TICK_PERIOD_S = 0.01          # silence / max-inflation checks; 10x finer than the default timeout
 DIAGNOSTICS_PERIOD_S = 1.0
 DIAGNOSTIC_NAME = 'sgi_control: controller'
+#: A claim without an answer is sent again after this long, s: by then the bridge has let
+#: the session of a lost answer expire (no heartbeat within its
+#: controller_heartbeat_timeout_s, 1 s by default), so the second claim can be granted.
+CLAIM_RESEND_S = 1.25
+#: Setting the bridge's parameters is idempotent: sent again after this long without answer, s.
+PARAMETERS_RESEND_S = 1.0
 
 
 class ControllerNode(QuietEvents, Node):
@@ -449,16 +455,22 @@ class ControllerNode(QuietEvents, Node):
                       onboard_max_on_ms(config)).to_parameter_msg(),
         ]
         result = await self._call(self._bridge_params_client, request,
-                                  self.resolve_service_name(self._bridge_params_client.srv_name))
+                                  self.resolve_service_name(self._bridge_params_client.srv_name),
+                                  resend_after_s=PARAMETERS_RESEND_S)
         for param, outcome in zip(request.parameters, result.results, strict=False):
             if not outcome.successful:
                 raise ArmRefused(f'bridge refused {param.name}: {outcome.reason}')
 
-    async def _call(self, client: Any, request: Any, what: str) -> Any:
-        """Await a service call within ``arm_timeout_s`` (steady time), or raise ArmRefused."""
+    async def _call(self, client: Any, request: Any, what: str,
+                    resend_after_s: float | None = None) -> Any:
+        """Await a service call within ``arm_timeout_s`` (steady time), or raise ArmRefused.
+
+        ``resend_after_s``: send again when no answer came that long (see
+        ``sgi_common.ros.service.call_async``: a first answer can be lost)."""
         try:
             result = await service.call_async(self, client, request, self._arm_timeout_s,
-                                              what=what, callback_group=self._client_group)
+                                              what=what, callback_group=self._client_group,
+                                              resend_after_s=resend_after_s)
         except service.ServiceError as error:
             raise ArmRefused(str(error)) from error
         if hasattr(result, 'success') and not result.success:
@@ -469,7 +481,7 @@ class ControllerNode(QuietEvents, Node):
     async def _claim_pump(self) -> None:
         """Claim the pump from its owner (decision 008), or raise ArmRefused."""
         result = await self._call(self._claim_client, SetBool.Request(data=True),
-                                  f'{CLAIM_SERVICE} true')
+                                  f'{CLAIM_SERVICE} true', resend_after_s=CLAIM_RESEND_S)
         session = session_from_answer(result.message)
         if session is None:
             raise ArmRefused(f'{CLAIM_SERVICE} answered without a session: {result.message!r}')

@@ -100,15 +100,22 @@ def call(client: Client, request: Any, timeout_s: float, what: str | None = None
 
 async def call_async(node: Node, client: Client, request: Any, timeout_s: float,
                      what: str | None = None,
-                     callback_group: CallbackGroup | None = None) -> Any:
+                     callback_group: CallbackGroup | None = None,
+                     resend_after_s: float | None = None) -> Any:
     """Await the response to ``request`` within ``timeout_s`` (s, steady time).
 
     For an ``async`` callback of ``node``. ``callback_group`` is the group of the deadline
     timers: it must be able to run while the awaiting callback is pending (a reentrant
-    group, or another group than the caller's). Raises ServiceUnavailable, ServiceTimeout or
-    ServiceCallFailed.
+    group, or another group than the caller's). ``resend_after_s`` (s): send the request
+    again each time no answer came for that long, until ``timeout_s``; only for requests
+    the server may see twice. A server is "ready" once it hears the client's requests, which
+    can be before its answers reach the client (Fast DDS waits only briefly for the client's
+    reply reader), so a first answer can be lost. Raises ServiceUnavailable, ServiceTimeout
+    or ServiceCallFailed.
     """
     timeout_s = _check_timeout(timeout_s)
+    if resend_after_s is not None:
+        resend_after_s = _check_timeout(resend_after_s)
     what = what or client.srv_name
     steady = Clock(clock_type=ClockType.STEADY_TIME)
     deadline = time.monotonic() + timeout_s
@@ -129,17 +136,22 @@ async def call_async(node: Node, client: Client, request: Any, timeout_s: float,
         pause, timer = steady_future(READY_POLL_S)
         await pause
         node.destroy_timer(timer)
-    call_future = client.call_async(request)
-    outcome, timer = steady_future(max(0.001, deadline - time.monotonic()))
+    while True:
+        call_future = client.call_async(request)
+        left_s = deadline - time.monotonic()
+        wait_s = left_s if resend_after_s is None else min(left_s, resend_after_s)
+        outcome, timer = steady_future(max(0.001, wait_s))
 
-    def answered(_call: Future) -> None:
-        if not outcome.done():
-            outcome.set_result(True)
+        def answered(_call: Future, outcome: Future = outcome) -> None:
+            if not outcome.done():
+                outcome.set_result(True)
 
-    call_future.add_done_callback(answered)
-    in_time = await outcome
-    node.destroy_timer(timer)
-    if not in_time:
+        call_future.add_done_callback(answered)
+        in_time = await outcome
+        node.destroy_timer(timer)
+        if in_time:
+            return _result(call_future, what)
+        client.remove_pending_request(call_future)
         call_future.cancel()
-        raise ServiceTimeout(what, timeout_s)
-    return _result(call_future, what)
+        if time.monotonic() >= deadline - 0.001:
+            raise ServiceTimeout(what, timeout_s)
