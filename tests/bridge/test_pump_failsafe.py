@@ -11,7 +11,8 @@ import time
 from fixtures.processes import wait_until
 import pytest
 
-pytestmark = pytest.mark.ros
+# Two tests kill -9 a node: each test has a ROS domain of its own, away from their ghosts.
+pytestmark = [pytest.mark.ros, pytest.mark.usefixtures('own_ros_domain')]
 
 LEASE_MS = 1500            # the shipped pump_lease_ms
 

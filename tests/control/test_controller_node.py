@@ -86,11 +86,19 @@ class ControllerHarness:
         response.message = 'session 5e55' if request.data else 'released; pump off'
         return response
 
-    def call(self, client, request, timeout: float = 10.0):
+    def call(self, client, request, timeout: float = 10.0, resend_after: float | None = None):
+        """The reply within ``timeout`` s. ``resend_after`` (s; idempotent services only):
+        send again when no reply came that long (a server hears requests before its replies
+        reach a new client: a first reply can be lost)."""
         assert client.wait_for_service(timeout_sec=scaled(timeout)), client.srv_name
-        future = client.call_async(request)
-        assert wait_until(future.done, timeout), f'{client.srv_name} did not answer'
-        return future.result()
+        futures = [client.call_async(request)]
+        if resend_after is not None:
+            while not wait_until(lambda: any(f.done() for f in futures), resend_after) \
+                    and len(futures) * resend_after < scaled(timeout):
+                futures.append(client.call_async(request))
+        assert wait_until(lambda: any(f.done() for f in futures), timeout), (
+            f'{client.srv_name} did not answer ({len(futures)} request(s) sent)')
+        return next(f for f in futures if f.done()).result()
 
     def arm(self):
         from std_srvs.srv import Trigger
@@ -105,7 +113,7 @@ class ControllerHarness:
         from rclpy.parameter import Parameter
         request = SetParameters.Request(parameters=[Parameter(name, value=value)
                                                     .to_parameter_msg()])
-        return self.call(self.params_client, request).results[0]
+        return self.call(self.params_client, request, resend_after=3.0).results[0]
 
     def now_ns(self) -> int:
         return self.node.get_clock().now().nanoseconds

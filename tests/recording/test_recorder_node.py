@@ -185,6 +185,8 @@ def test_defaults_equal_config_yaml_and_bad_values_are_rejected(launcher, ros_no
     assert not driver.call(driver.stop_client).success
 
 
+# In a domain of its own: the killed recorder's participant outlives it in discovery.
+@pytest.mark.usefixtures('own_ros_domain')
 def test_sigkill_loses_at_most_about_one_flush_period(launcher, ros_node, tmp_path):
     proc = _start_recorder(launcher, tmp_path / 'bags', flush_period_s=0.5,
                            status_period_s=0.05)

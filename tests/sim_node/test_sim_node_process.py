@@ -202,7 +202,20 @@ def test_a_decision_reaches_the_plant_before_the_next_sample_in_any_delivery_ord
     common = sorted(set(a) & set(b))
     assert common and common[-1] > in_order.pump_sent_at_ns + 50 * PERIOD_NS
     assert [a[t] for t in common] == [b[t] for t in common]
-    assert in_order.radius[:len(ack_first.radius)] == ack_first.radius[:len(in_order.radius)]
+    # sim/bladder_radius has no stamp, and a subscription that matched late misses its first
+    # messages (all still at the initial radius): compare from the growth on. That the growth
+    # starts at the same sample is in the IMU equality above (the plant's motion reacts to
+    # the pump).
+    grown_in_order, grown_ack_first = _from_growth(in_order.radius), _from_growth(
+        ack_first.radius)
+    assert grown_in_order and grown_ack_first
+    assert grown_in_order[:len(grown_ack_first)] == grown_ack_first[:len(grown_in_order)]
+
+
+def _from_growth(radii: list[float]) -> list[float]:
+    """The radii from the last one at the initial radius on (m)."""
+    first_grown = next((k for k, r in enumerate(radii) if r > radii[0]), len(radii))
+    return radii[max(0, first_grown - 1):]
 
 
 def test_dem_plant_small_bed(launcher, ros_node):
