@@ -49,12 +49,28 @@ def test_a_line_that_never_comes_times_out(tmp_path):
         proc.stop(grace_s=5.0)
 
 
+COOPERATIVE_CHILD = ('import time\ntry:\n    print("up", flush=True)\n'
+                     '    time.sleep(30)\nexcept KeyboardInterrupt:\n    print("cleaned up")\n'
+                     '    raise SystemExit(3)')
+
+
 def test_sigint_ends_a_cooperative_child_with_its_own_code(tmp_path):
-    proc = start(tmp_path, 'import time\ntry:\n    print("up", flush=True)\n'
-                 '    time.sleep(30)\nexcept KeyboardInterrupt:\n    print("cleaned up")\n'
-                 '    raise SystemExit(3)')
+    proc = start(tmp_path, COOPERATIVE_CHILD)
     proc.wait_for_output('up', timeout_s=20.0)
     assert proc.stop(grace_s=10.0) == 3
+    assert 'cleaned up' in proc.output()
+
+
+def test_sigint_reaches_a_child_started_while_this_process_ignores_it(tmp_path):
+    """As under nohup, or as a background job of a script: the child must not inherit
+    the ignored SIGINT, or stop() waits out its grace and ends it with SIGTERM."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        proc = start(tmp_path, COOPERATIVE_CHILD)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    proc.wait_for_output('up', timeout_s=20.0)
+    assert proc.stop(grace_s=10.0) == 3, proc.output()
     assert 'cleaned up' in proc.output()
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
+import sys
 import time
 
 from sgi_common.errors import SgiError
@@ -30,6 +31,21 @@ POLL_S = 0.05          # between looks at the output while waiting for a line
 DEFAULT_GRACE_S = 8.0  # after SIGINT and after SIGTERM
 KILL_WAIT_S = 5.0      # after SIGKILL (it cannot be caught; this only bounds the reaping)
 TAIL_CHARS = 4000      # of the output quoted in an error
+
+
+# Run before the child's own program: SIGINT back to its default, then exec (same pid).
+_RESTORE_SIGINT = ('import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); '
+                   'os.execvp(sys.argv[1], sys.argv[1:])')
+
+
+def _with_sigint_restored(argv: list[str]) -> list[str]:
+    """``argv``, behind a trampoline that restores SIGINT's default when this process ignores
+    SIGINT (a background job of a non-interactive shell, nohup). An ignored signal stays
+    ignored across exec, a Python child then never raises KeyboardInterrupt, and ``stop``'s
+    SIGINT would do nothing for the whole grace period."""
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        return argv
+    return [sys.executable, '-c', _RESTORE_SIGINT, *argv]
 
 
 class ProcessError(SgiError):
@@ -86,6 +102,8 @@ class Supervised:
         argv = [str(a) for a in argv]
         if not argv:
             raise ValueError('argv is empty: nothing to start')
+        name = name or Path(argv[0]).name
+        argv = _with_sigint_restored(argv)
         full_env = None if env is None else {**os.environ, **env}
         stdin = subprocess.DEVNULL if stdin_devnull else None
         if log_path is None:
@@ -99,7 +117,7 @@ class Supervised:
                 popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                          stdin=stdin, env=full_env, cwd=cwd,
                                          start_new_session=new_session)
-        return cls(name or Path(argv[0]).name, popen, log_path, new_session)
+        return cls(name, popen, log_path, new_session)
 
     # State ---------------------------------------------------------------------------------
     @property
