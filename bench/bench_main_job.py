@@ -166,7 +166,7 @@ def main() -> int:
             f'{max(samples) if samples else load_after:.1f} at most while it ran, '
             f'{load_after:.1f} after (2 cores; other work on the machine counts in it).', '',
             '| step | wall s from the start |', '|---|---|',
-            f'| set-up done (venv + colcon build), campaign starts | '
+            f'| set-up done (venv, colcon build, kernel compile), campaign starts | '
             f'{setup_s:.0f} |' if setup_s is not None else '| set-up | n/a |']
     for t, text in beds:
         how = text.split('poured in ', 1)[-1].split(' (')[0]
