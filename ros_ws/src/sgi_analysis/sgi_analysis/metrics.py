@@ -135,11 +135,23 @@ def recorded_config(trial: TrialBag) -> dict:
 
 
 def arm_time_ns(trial: TrialBag) -> int | None:
-    """Log time of the last ``controller/state`` going armed before the release."""
+    """Log time of the last ``controller/state`` going armed before the release (ns).
+
+    Going armed: the first armed state after an unarmed one, or the first in the bag. The
+    controller publishes its state again while armed (a change of duty, the pump coming
+    on): the last armed state before the release is not when it armed, and a mode-on pump
+    that came on between the two would be missed.
+    """
     release = trial.release_stamp_ns or 0
-    armed = [s['log_time_ns'] for s in trial.controller_states
-             if s.get('armed') is True and s.get('log_time_ns', 0) <= release]
-    return max(armed) if armed else None
+    states = sorted((s['log_time_ns'], s.get('armed') is True) for s in trial.controller_states
+                    if 'log_time_ns' in s and s['log_time_ns'] <= release)
+    went_armed = None
+    was_armed = False
+    for log_time_ns, armed in states:
+        if armed and not was_armed:
+            went_armed = log_time_ns
+        was_armed = armed
+    return went_armed
 
 
 def rule_trigger(trial: TrialBag, omega_start_dps: float, base_config: dict | None = None
