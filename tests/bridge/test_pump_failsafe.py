@@ -27,6 +27,7 @@ class Rig:
         self.launcher, self.node, self.board = launcher, spinning.node, emulator
         self.lock = threading.Lock()
         self.bridge_diag: dict[str, str] = {}
+        self.controller_diag: dict[str, str] = {}
         params = {'device_url': emulator.url, 'diagnostics_period_s': 0.2,
                   'request_timeout_s': 1.0}
         params.update(bridge_params or {})
@@ -41,6 +42,9 @@ class Rig:
                 if status.name == 'sgi_bridge: intruder link':
                     with self.lock:
                         self.bridge_diag = {kv.key: kv.value for kv in status.values}
+                elif status.name == 'sgi_control: controller':
+                    with self.lock:
+                        self.controller_diag = {kv.key: kv.value for kv in status.values}
 
         self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
         self.bridge.wait_for_output(r'intruder link up', timeout=30)
@@ -51,7 +55,15 @@ class Rig:
         self.controller = self.launcher.ros_run('sgi_control', 'controller_node',
                                                 params=defaults)
         self.controller.wait_for_output(r'controller ready')
+        # These tests are about the pump failing off, not about discovery: arm once the
+        # controller has found the bridge's pump/claim (it once took more than the arm's 3 s).
+        assert wait_until(lambda: self.controller_value('pump_owner_found') == 'True', 30), (
+            f'the controller did not find pump/claim: {self.controller_diag}')
         return self.controller
+
+    def controller_value(self, key: str) -> str | None:
+        with self.lock:
+            return self.controller_diag.get(key)
 
     def call(self, client, timeout: float = 15.0, request=None):
         from std_srvs.srv import Trigger

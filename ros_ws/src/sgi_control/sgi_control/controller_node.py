@@ -686,6 +686,8 @@ class ControllerNode(QuietEvents, Node):
                 'rejected_non_increasing_stamp': rule.rejected_non_increasing,
                 'device_agrees': self._onboard.agreement,
                 'pump_claim_session': self._session,
+                # Discovery of the pump owner's pump/claim: an arm before it waits for it.
+                'pump_owner_found': self._claim_client.service_is_ready(),
                 'board_pump_duty': self._board_duty,
                 'pump_off_pending': self._off_watch[2] if self._off_watch else None,
                 'pump_off_failure': self._pump_off_failure or None,
