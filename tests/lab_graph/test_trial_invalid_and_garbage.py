@@ -3,7 +3,7 @@ reads is a counted rejection, and the failed trial still leaves the rig safe."""
 
 from pathlib import Path
 
-from fixtures.lab_graph import TopicLog, json_of, latched_qos
+from fixtures.lab_graph import TopicLog, diagnostic_value, json_of, latched_qos
 from fixtures.processes import wait_until
 from fixtures.timeouts import scaled
 import pytest
@@ -94,6 +94,12 @@ def test_garbage_on_recorder_status_is_rejected_and_the_rig_is_left_safe(lab_gra
         sent[0] += 1
 
     node.create_timer(0.05, send)
+    # The release node must have discovered the stray publisher before the release is asked
+    # (a clean-clone run once released before it had): it lists it on /diagnostics.
+    from diagnostic_msgs.msg import DiagnosticArray
+    diagnostics = TopicLog(graph.ros, DiagnosticArray, '/diagnostics', 50)
+    assert wait_until(lambda: 'recorder/status' in (diagnostic_value(
+        diagnostics, 'sgi_release: release board', 'foreign_publishers') or ''), timeout=30.0)
     # Mode on: the pump runs from the arm; the release is refused (a foreign publisher on
     # an interlock input), the cleanup must switch it off and close the bag.
     code, summary, proc = trial(graph, tmp_path, 'garbage', '--mode', 'on')
