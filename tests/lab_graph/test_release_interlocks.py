@@ -28,6 +28,11 @@ def test_each_refusal_then_one_release_only(lab_graph):
     releases = TopicLog(graph.ros, TimeReference, 'release', latched_qos())
     diagnostics = TopicLog(graph.ros, DiagnosticArray, '/diagnostics', 50)
 
+    # The release node identifies every publisher of its inputs first: a publisher whose
+    # node name discovery has not brought yet counts as foreign (a clean-clone run once saw
+    # the recorder's as _NODE_NAME_UNKNOWN_ right after start-up).
+    assert wait_until(lambda: 'foreign publisher' not in refusal(
+        graph.trigger('magnet/release')), timeout=20.0)
     # Nothing hung yet: no hold since the node started (and no calibration, no bag).
     text = refusal(graph.trigger('magnet/release'))
     assert 'magnet not holding' in text.split(' (also')[0]
