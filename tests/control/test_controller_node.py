@@ -7,6 +7,7 @@ import math
 import signal
 import threading
 
+from fixtures.lab_graph import call_resending
 from fixtures.processes import wait_until
 from fixtures.timeouts import scaled
 import pytest
@@ -91,14 +92,7 @@ class ControllerHarness:
         send again when no reply came that long (a server hears requests before its replies
         reach a new client: a first reply can be lost)."""
         assert client.wait_for_service(timeout_sec=scaled(timeout)), client.srv_name
-        futures = [client.call_async(request)]
-        if resend_after is not None:
-            while not wait_until(lambda: any(f.done() for f in futures), resend_after) \
-                    and len(futures) * resend_after < scaled(timeout):
-                futures.append(client.call_async(request))
-        assert wait_until(lambda: any(f.done() for f in futures), timeout), (
-            f'{client.srv_name} did not answer ({len(futures)} request(s) sent)')
-        return next(f for f in futures if f.done()).result()
+        return call_resending(client, request, scaled(timeout), resend_after)
 
     def arm(self):
         from std_srvs.srv import Trigger

@@ -20,3 +20,23 @@ def hex_bed(n_cols: int, n_rows: int, r: float, x0: float = 0.0, y0: float = 0.0
         for col in range(n_cols - (row % 2)):
             pos.append((x0 + r + shift + 2 * r * col, y0 + r + row * math.sqrt(3) * r))
     return np.array(pos)
+
+
+def bed_with_intruder(width, height, r=2e-3, x=None, seed=1, column_mass=20.0,
+                      intruder_radius=0.05):
+    """A touching hex bed (width, height in m) with room for an intruder disk near its top.
+
+    The grains (radius r, 0.5 % spread: nearly touching, a jammed crystal) inside the disk
+    plus a 0.2 mm margin are removed; a grain stands for a column of ``column_mass`` grains
+    across the gap. Returns the GrainSet and the disk centre (x, y) in m.
+    """
+    from sgi_dem.engine import GrainSet
+
+    rng = np.random.default_rng(seed)
+    pos = hex_bed(int(width / (2 * r)), int(height / (math.sqrt(3) * r)), r)
+    rad = r * rng.uniform(0.995, 1.0, len(pos))
+    mass = column_mass * sphere_mass(rad)
+    x = width / 2 if x is None else x
+    y = height - intruder_radius - 0.002
+    keep = np.hypot(pos[:, 0] - x, pos[:, 1] - y) > intruder_radius + rad + 2e-4
+    return GrainSet.at_rest(pos[keep], rad[keep], mass[keep]), (x, y)

@@ -8,7 +8,7 @@ case keeps the disk out of the wall by less than 2 % of R overlap.
 
 import math
 
-from engine_helpers import hex_bed, sphere_mass
+from engine_helpers import bed_with_intruder, hex_bed, sphere_mass
 import numpy as np
 import pytest
 from sgi_common.errors import SgiError
@@ -81,24 +81,10 @@ def test_intruder_overlapping_grains_is_refused():
     assert eng.intruder_state() is None        # nothing half-applied
 
 
-def _bed_with_intruder(width, height, r=2e-3, x=None, seed=1, column_mass=20.0):
-    """Touching hex bed; the grains inside the intruder (plus a margin) removed."""
-    rng = np.random.default_rng(seed)
-    pos = hex_bed(int(width / (2 * r)), int(height / (math.sqrt(3) * r)), r)
-    rad = r * rng.uniform(0.995, 1.0, len(pos))     # nearly touching: a jammed crystal
-    # quasi-2D: a grain stands for a column of grains across the gap (scene's choice)
-    grains = GrainSet.at_rest(pos, rad, column_mass * sphere_mass(rad))
-    x = width / 2 if x is None else x
-    y = height - R_INTRUDER - 0.002
-    keep = np.hypot(pos[:, 0] - x, pos[:, 1] - y) > R_INTRUDER + rad + 2e-4
-    grains = GrainSet.at_rest(pos[keep], rad[keep], grains.mass[keep])
-    return grains, (x, y)
-
-
 @pytest.mark.parametrize('speed', [1.0, 10.0])
 def test_bladder_grows_into_a_jammed_bed(speed):
     """Nominal: 0.1 mm -> 7 mm radius in 0.1 s (paper: 1.4 cm diameter in ~0.1 s)."""
-    grains, (x, y) = _bed_with_intruder(0.14, 0.11)
+    grains, (x, y) = bed_with_intruder(0.14, 0.11)
     body = IntruderBody(x=x, y=y, mass=M_INTRUDER, inertia_com=I_INTRUDER,
                         bladder_angle=-0.3, bladder_radius=1e-4)
     eng = Engine(EngineConfig(output_every=20), grains, Walls(width=0.14), intruder=body)
@@ -129,7 +115,7 @@ def test_bladder_grows_into_a_jammed_bed(speed):
 
 
 def test_intruder_released_touching_a_side_wall():
-    grains, (x, y) = _bed_with_intruder(0.12, 0.13, x=R_INTRUDER)
+    grains, (x, y) = bed_with_intruder(0.12, 0.13, x=R_INTRUDER)
     # a light intruder: 2-D soft contacts cannot carry the full 0.22 kg on a few grains
     # (the scene maps the 3-D load); the point here is the wall contact
     m = 0.1 * M_INTRUDER

@@ -16,7 +16,7 @@ the grain's kinetic energy within that input.
 import io
 import math
 
-from engine_helpers import hex_bed, sphere_mass
+from engine_helpers import bed_with_intruder, hex_bed, sphere_mass
 import numpy as np
 import pytest
 from sgi_dem.engine import (
@@ -189,14 +189,8 @@ def test_default_skin_gives_the_same_result_as_a_rebuild_every_step():
 
 
 def _inflating_engine():
-    r = 2e-3
-    rng = np.random.default_rng(1)
-    width, height = 0.12, 0.10
-    pos = hex_bed(int(width / (2 * r)), int(height / (math.sqrt(3) * r)), r)
-    rad = r * rng.uniform(0.995, 1.0, len(pos))
-    x, y = width / 2, height - R_INTRUDER - 0.002
-    keep = np.hypot(pos[:, 0] - x, pos[:, 1] - y) > R_INTRUDER + rad + 2e-4
-    grains = GrainSet.at_rest(pos[keep], rad[keep], 20 * sphere_mass(rad[keep]))
+    width = 0.12
+    grains, (x, y) = bed_with_intruder(width, 0.10, intruder_radius=R_INTRUDER)
     m = 0.1 * M_INTRUDER
     body = IntruderBody(x=x, y=y, mass=m, inertia_com=0.1 * I_INTRUDER, bladder_angle=-0.3,
                         bladder_radius=1e-4, com_offset_body=(-0.004, 0.0))
