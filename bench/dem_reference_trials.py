@@ -1,0 +1,152 @@
+"""The DEM reference ensemble that cheaper models are judged against.
+
+    python bench/dem_reference_trials.py [--seeds 0 1 2] [--duration 0.7] [--jobs 1]
+        [--conditions NAME ...] [--out docs/results/dem_reference_trials.json]
+
+Each trial is the engine alone (``sgi_dem.trial.run_trial``, the lab's threshold rule fed
+with the true omega at 500 Hz, one numba thread) on a cached bed of the default scene, for
+the conditions of :data:`CONDITIONS`: the paper's Fig. 3b ballast sweep (passive and
+threshold 70 deg/s) and held-out ones that no model is fitted on (4 ballast units,
+thresholds 40 and 110 deg/s, the bladder at 180 deg). Every condition runs on the same bed
+seeds, so differences between models are paired on beds.
+
+The output JSON (resumable: trials already in it are skipped) keeps each trial's summary
+(rotation deg CCW, drift m, depth m, t0 s, CPU s) and its trajectory sampled every 10 ms
+(t s since release, x m, y m of the disk centre, theta rad), with the engine version, the
+machine, the date and the command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import datetime as dt
+import json
+import os
+from pathlib import Path
+import sys
+import time
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+TOP = Path(__file__).resolve().parents[1]
+DEFAULT_OUT = TOP / 'docs' / 'results' / 'dem_reference_trials.json'
+SERIES_EVERY_S = 0.01
+
+# name: (ballast units, mode, omega_start deg/s, bladder angle deg or None = the scene's)
+CONDITIONS: dict[str, tuple[int, str, float, float | None]] = {
+    'b1 off': (1, 'off', 70.0, None),
+    'b2 off': (2, 'off', 70.0, None),
+    'b3 off': (3, 'off', 70.0, None),
+    'b1 threshold 70': (1, 'threshold', 70.0, None),
+    'b2 threshold 70': (2, 'threshold', 70.0, None),
+    'b3 threshold 70': (3, 'threshold', 70.0, None),
+    'b4 off': (4, 'off', 70.0, None),
+    'b2 threshold 40': (2, 'threshold', 40.0, None),
+    'b2 threshold 110': (2, 'threshold', 110.0, None),
+    'b2 threshold 70 bladder 180': (2, 'threshold', 70.0, 180.0),
+}
+HELD_OUT = ('b4 off', 'b2 threshold 40', 'b2 threshold 110', 'b2 threshold 70 bladder 180')
+
+
+def condition_scene(name: str):
+    """(scene, TrialCondition) of a named condition on the default scene."""
+    from sgi_common.condition import TrialCondition
+    from sgi_dem.scene import default_scene
+
+    ballast, mode, omega_start, angle = CONDITIONS[name]
+    scene = default_scene()
+    if angle is not None:
+        scene = scene.with_changes(bladder__angle_deg=angle)
+    return scene, TrialCondition(ballast_units=ballast, mode=mode, omega_start_dps=omega_start)
+
+
+def _trial(job: tuple[str, int, float]) -> dict:
+    name, seed, duration_s = job
+    import numpy as np
+    from sgi_common.control.trial_controller import threshold_controller
+    from sgi_dem.bed import get_bed
+    from sgi_dem.scene import default_scene
+    from sgi_dem.trial import run_trial
+
+    scene, condition = condition_scene(name)
+    bed = get_bed(default_scene(), seed)  # the bladder angle does not change the bed
+    cpu0 = time.process_time()
+    result = run_trial(scene, condition, seed, threshold_controller, duration_s=duration_s,
+                       bed=bed, threads=1)
+    cpu_s = time.process_time() - cpu0
+    s = result.series
+    every = max(1, int(round(SERIES_EVERY_S / float(np.median(np.diff(s['t']))))))
+    pick = slice(None, None, every)
+    return {'condition': name, 'seed': seed, 'cpu_s': cpu_s,
+            'final_rotation_deg': result.final_rotation_deg, 'drift_m': result.drift_m,
+            'z_max_m': result.z_max_m, 't0_s': result.t0_s, 'dt_s': result.dt_s,
+            'duration_s': duration_s,
+            'series': {k: [round(float(v), 7) for v in s[key][pick]] for k, key in (
+                ('t_s', 't'), ('x_m', 'x'), ('y_m', 'y'), ('theta_rad', 'theta'))}}
+
+
+def engine_fingerprint() -> str:
+    """12 hex digits of the engine's pinned regression results
+    (tests/sim_engine/engine_reference.json, regenerated whenever the engine's results
+    change) and of the scene's and bladder's sources: a stored ensemble made by a different
+    engine is not reused, while refactors that keep results bit-identical keep it."""
+    import hashlib
+
+    import sgi_dem
+
+    root = Path(sgi_dem.__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in (TOP / 'tests' / 'sim_engine' / 'engine_reference.json', root / 'scene.py',
+                 root / 'bladder.py'):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def load(path: Path = DEFAULT_OUT) -> dict:
+    """The stored ensemble (see the module docstring for its layout)."""
+    return json.loads(path.read_text())
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
+    p.add_argument('--duration', type=float, default=0.7, help='s of physics per trial')
+    p.add_argument('--jobs', type=int, default=1)
+    p.add_argument('--conditions', nargs='+', default=list(CONDITIONS),
+                   choices=list(CONDITIONS), metavar='NAME')
+    p.add_argument('--out', type=Path, default=DEFAULT_OUT)
+    args = p.parse_args()
+    from _report import machine_description
+
+    engine_version = engine_fingerprint()
+
+    data = load(args.out) if args.out.exists() else {'trials': []}
+    if data.get('engine_version') not in (None, engine_version):
+        print(f'{args.out}: engine version {data["engine_version"]} != {engine_version}: '
+              'starting afresh', file=sys.stderr)
+        data = {'trials': []}
+    done = {(t['condition'], t['seed']) for t in data['trials']}
+    jobs = [(name, seed, args.duration) for name in args.conditions for seed in args.seeds
+            if (name, seed) not in done]
+    data.update({'engine_version': engine_version, 'machine': machine_description(),
+                 'command': 'python bench/dem_reference_trials.py ' + ' '.join(sys.argv[1:]),
+                 'held_out': list(HELD_OUT),
+                 'conditions': {k: dict(zip(('ballast', 'mode', 'omega_start_dps',
+                                             'bladder_angle_deg'), v, strict=True))
+                                for k, v in CONDITIONS.items()}})
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        for row in pool.map(_trial, jobs):
+            data['trials'].append(row)
+            data['updated'] = dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')
+            args.out.write_text(json.dumps(data, indent=0))
+            print(f"{row['condition']} seed {row['seed']}: rot {row['final_rotation_deg']:.1f}"
+                  f" deg, drift {100 * row['drift_m']:.2f} cm, depth "
+                  f"{100 * row['z_max_m']:.2f} cm, cpu {row['cpu_s']:.0f} s", flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    os.environ.setdefault('NUMBA_NUM_THREADS', '1')
+    raise SystemExit(main())
