@@ -24,6 +24,7 @@ import datetime as dt
 import json
 import os
 from pathlib import Path
+import re
 import sys
 import time
 
@@ -33,20 +34,27 @@ TOP = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = TOP / 'docs' / 'results' / 'dem_reference_trials.json'
 SERIES_EVERY_S = 0.01
 
-# name: (ballast units, mode, omega_start deg/s, bladder angle deg or None = the scene's)
-CONDITIONS: dict[str, tuple[int, str, float, float | None]] = {
-    'b1 off': (1, 'off', 70.0, None),
-    'b2 off': (2, 'off', 70.0, None),
-    'b3 off': (3, 'off', 70.0, None),
-    'b1 threshold 70': (1, 'threshold', 70.0, None),
-    'b2 threshold 70': (2, 'threshold', 70.0, None),
-    'b3 threshold 70': (3, 'threshold', 70.0, None),
-    'b4 off': (4, 'off', 70.0, None),
-    'b2 threshold 40': (2, 'threshold', 40.0, None),
-    'b2 threshold 110': (2, 'threshold', 110.0, None),
-    'b2 threshold 70 bladder 180': (2, 'threshold', 70.0, 180.0),
-}
+# The default conditions: b<ballast units> <mode> [<omega_start deg/s>] [bladder <deg>]
+CONDITIONS = ('b1 off', 'b2 off', 'b3 off', 'b1 threshold 70', 'b2 threshold 70',
+              'b3 threshold 70', 'b4 off', 'b2 threshold 40', 'b2 threshold 110',
+              'b2 threshold 70 bladder 180')
 HELD_OUT = ('b4 off', 'b2 threshold 40', 'b2 threshold 110', 'b2 threshold 70 bladder 180')
+
+
+_NAME = re.compile(r'^b(\d+) (off|on|threshold (\d+(?:\.\d+)?))(?: bladder (-?\d+(?:\.\d+)?))?$')
+
+
+def parse_condition(name: str) -> tuple[int, str, float, float | None]:
+    """'b2 threshold 70 bladder 180' -> (ballast, mode, omega_start deg/s, bladder angle deg
+    or None); the names of :data:`CONDITIONS` and any other of that form."""
+    match = _NAME.match(name)
+    if match is None:
+        raise ValueError(f'condition {name!r} is not "b<N> off|on|threshold <deg/s>'
+                         '[ bladder <deg>]"')
+    ballast, mode_text, omega, angle = match.groups()
+    mode = mode_text.split()[0]
+    return (int(ballast), mode, float(omega) if omega else 70.0,
+            float(angle) if angle is not None else None)
 
 
 def condition_scene(name: str):
@@ -54,7 +62,7 @@ def condition_scene(name: str):
     from sgi_common.condition import TrialCondition
     from sgi_dem.scene import default_scene
 
-    ballast, mode, omega_start, angle = CONDITIONS[name]
+    ballast, mode, omega_start, angle = parse_condition(name)
     scene = default_scene()
     if angle is not None:
         scene = scene.with_changes(bladder__angle_deg=angle)
@@ -113,10 +121,15 @@ def main() -> int:
     p.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     p.add_argument('--duration', type=float, default=0.7, help='s of physics per trial')
     p.add_argument('--jobs', type=int, default=1)
-    p.add_argument('--conditions', nargs='+', default=list(CONDITIONS),
-                   choices=list(CONDITIONS), metavar='NAME')
+    p.add_argument('--conditions', nargs='+', default=list(CONDITIONS), metavar='NAME',
+                   help='names like "b2 threshold 70 bladder 180" (default: the list above)')
     p.add_argument('--out', type=Path, default=DEFAULT_OUT)
     args = p.parse_args()
+    for name in args.conditions:
+        try:
+            parse_condition(name)
+        except ValueError as exc:
+            p.error(str(exc))
     from _report import machine_description
 
     engine_version = engine_fingerprint()
@@ -132,9 +145,9 @@ def main() -> int:
     data.update({'engine_version': engine_version, 'machine': machine_description(),
                  'command': 'python bench/dem_reference_trials.py ' + ' '.join(sys.argv[1:]),
                  'held_out': list(HELD_OUT),
-                 'conditions': {k: dict(zip(('ballast', 'mode', 'omega_start_dps',
-                                             'bladder_angle_deg'), v, strict=True))
-                                for k, v in CONDITIONS.items()}})
+                 'conditions': {**data.get('conditions', {}), **{
+                     k: dict(zip(('ballast', 'mode', 'omega_start_dps', 'bladder_angle_deg'),
+                                 parse_condition(k), strict=True)) for k in args.conditions}}})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for row in pool.map(_trial, jobs):
