@@ -505,7 +505,8 @@ class Engine:
         return critical_dt(self.cfg.params, self.grains, v_ref=self.cfg.v_ref)
 
     def intruder_state(self) -> IntruderState | None:
-        """The intruder now (None without intruder); forces of the last evaluation."""
+        """The intruder now (None without intruder); forces of the last evaluation.
+        `frozen` is False while driven (`intruder_drive` tells the prescribed motion)."""
         body = self._b
         if not body['present']:
             return None
@@ -601,7 +602,8 @@ class Engine:
         self._bladder_target = r
 
     def freeze_intruder(self, frozen: bool = True) -> None:
-        """Hold the intruder fixed in place (velocities zeroed) or release it."""
+        """Hold the intruder fixed in place (velocities zeroed) or release it; either ends a
+        drive (`drive_intruder`). Released from a drive, the body keeps its velocity."""
         body = self._b
         if not body['present']:
             raise EngineConfigError('no intruder to freeze')
@@ -609,12 +611,70 @@ class Engine:
             body['vx'] = body['vy'] = body['omega'] = 0.0
             body['ax'] = body['ay'] = body['alpha'] = 0.0
             body['frozen'] = 1.0
+            body['driven'] = 0.0
             self._reset_energy_reference()
-        elif body['frozen']:
+        elif body['frozen'] or body['driven']:
             body['frozen'] = 0.0
+            body['driven'] = 0.0
             body['ax'] = body['fx'] / body['mass'] + self._settings.gravity_x
             body['ay'] = body['fy'] / body['mass'] + self._settings.gravity_y
             body['alpha'] = body['torque'] / body['inertia']
+
+    def drive_intruder(self, vx_m_s: float, vy_m_s: float, omega_rad_s: float) -> None:
+        """Move the intruder along a prescribed motion from now on, whatever the contact
+        forces: the disk centre at (vx_m_s, vy_m_s) (m/s), the body turning at omega_rad_s
+        (rad/s, CCW +). The forces are still computed and reported (`intruder_state`,
+        `intruder_torque_centre`). The work the driver does (including this call's change of
+        the body's kinetic energy) is tallied in `input_work`. Ends with `freeze_intruder`;
+        a new call changes the motion."""
+        v = (float(vx_m_s), float(vy_m_s), float(omega_rad_s))
+        if not all(math.isfinite(x) for x in v):
+            raise EngineConfigError(f'drive velocities must be finite, got {v!r}')
+        body = self._b
+        if not body['present']:
+            raise EngineConfigError('no intruder to drive')
+        gx, gy = self._settings.gravity_x, self._settings.gravity_y
+        kinetic_before, _ = K.body_energy(self._body, gx, gy)
+        body['frozen'] = 0.0
+        body['driven'] = 1.0
+        body['drive_vx'], body['drive_vy'], body['drive_omega'] = v
+        K.drive_velocity(self._body, float(body['theta']))
+        body['ax'] = body['ay'] = body['alpha'] = 0.0
+        kinetic_after, _ = K.body_energy(self._body, gx, gy)
+        self._t['input_work'] += kinetic_after - kinetic_before
+
+    def intruder_drive(self) -> tuple[float, float, float] | None:
+        """The prescribed motion (disk-centre vx, vy in m/s, omega in rad/s) while the
+        intruder is driven; None otherwise."""
+        body = self._b
+        if not (body['present'] and body['driven']):
+            return None
+        return (float(body['drive_vx']), float(body['drive_vy']), float(body['drive_omega']))
+
+    def _about_centre(self, torque_com: float, fx: float, fy: float) -> float:
+        """A torque about the centre of mass moved to the disk centre: + (r_com x F)_z."""
+        rox, roy = K.com_arm(self._body, float(self._b['theta']))
+        return float(torque_com + (rox * fy - roy * fx))
+
+    def intruder_torque_centre(self) -> float | None:
+        """The contact torque (grains + walls) about the DISK CENTRE (N m, CCW +) of the last
+        evaluation: torque_com + (r_com x F)_z (None without intruder)."""
+        body = self._b
+        if not body['present']:
+            return None
+        return self._about_centre(float(body['torque']), float(body['fx']), float(body['fy']))
+
+    def intruder_bladder_load(self) -> tuple[float, float, float] | None:
+        """The share of the grains on the bladder in the last evaluation: force x, y on the
+        intruder (N) and torque about the disk centre (N m, CCW +); None without intruder.
+        Zero after `set_state` until the next step (the forces are not saved)."""
+        body = self._b
+        if not body['present']:
+            return None
+        part = self._partials.body
+        fx = 0.0 - float(np.sum(part['bladder_fx']))
+        fy = 0.0 - float(np.sum(part['bladder_fy']))
+        return fx, fy, self._about_centre(float(body['bladder_torque']), fx, fy)
 
     def set_intruder(self, intruder: IntruderBody | None) -> None:
         """Place (or remove, None) the intruder; checks the overlap with the grains."""
@@ -752,4 +812,5 @@ class Engine:
         pi = s['pair_i'].astype(np.int64)
         pj = s['pair_j'].astype(np.int64)
         self._rebuild(old=self._csr(self._n, pi, pj, s['pair_hist'].astype(np.float64)))
+        self._partials = new_partials()
         self._samples = []

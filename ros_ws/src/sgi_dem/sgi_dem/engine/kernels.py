@@ -218,6 +218,43 @@ def disk_centre(body):
 
 
 @njit(cache=True, error_model='numpy')
+def com_arm(body, theta):
+    """The centre of mass relative to the disk centre (m) at body angle theta (rad)."""
+    b = body[0]
+    c = math.cos(theta)
+    s = math.sin(theta)
+    return c * b.offset_x - s * b.offset_y, s * b.offset_x + c * b.offset_y
+
+
+@njit(cache=True, error_model='numpy')
+def drive_velocity(body, theta):
+    """A driven intruder's centre-of-mass velocity (m/s) at body angle theta (rad), into the
+    record: v_com = v_centre + omega z x r_com, with r_com = Rot(theta) offset."""
+    b = body[0]
+    om = b.drive_omega
+    rox, roy = com_arm(body, theta)
+    b.vx = b.drive_vx - om * roy
+    b.vy = b.drive_vy + om * rox
+    b.omega = om
+
+
+@njit(cache=True, error_model='numpy')
+def drive_drift(body, cx0, cy0, dt):
+    """One step of a driven intruder from its disk centre (cx0, cy0) (m): the centre moves by
+    drive_v dt, the angle by drive_omega dt and the centre of mass follows. The velocity
+    left in the record is the half-step one (the velocity a force evaluation uses, as for a
+    free body): v_com at the angle half a step back."""
+    b = body[0]
+    om = b.drive_omega
+    th = b.theta + om * dt
+    rox, roy = com_arm(body, th)
+    b.com_x = cx0 + b.drive_vx * dt + rox
+    b.com_y = cy0 + b.drive_vy * dt + roy
+    b.theta = th
+    drive_velocity(body, th - 0.5 * om * dt)
+
+
+@njit(cache=True, error_model='numpy')
 def body_pose(body, dt):
     """Disk and bladder centres at the full and the half step (`BodyPose`)."""
     b = body[0]
@@ -294,6 +331,8 @@ def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
     ovmax = 0.0
     ovarg = -1
     blov = 0.0
+    s_bfx = 0.0
+    s_bfy = 0.0
     for q in range(a, b):
         k = grain[q]
         fxs = 0.0
@@ -371,6 +410,8 @@ def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
             if part == 1:
                 bb += tb
                 fnb += fn
+                s_bfx += fx
+                s_bfy += fy
             # the bladder belongs to the big body: judge the overlap by the grain size
             ov = delta / rad[k]
             if ov > ovmax:
@@ -390,6 +431,8 @@ def _body_pass_chunk(c, grains, near, pose, law, settings, update, partials):
         nbb[q] = bb
         nfb[q] = fnb
     partials[c].bladder_overlap = blov
+    partials[c].bladder_fx = s_bfx
+    partials[c].bladder_fy = s_bfy
     partials[c].damping_power = s_pd
     partials[c].tangential_power = s_pt
     partials[c].elastic_tangential = s_et
@@ -842,6 +885,8 @@ def compute_forces(grains, pairs, near, walls, body, law, settings, update, kick
             body_part[c].bad = 0.0
             body_part[c].contact_power = 0.0
             body_part[c].bladder_overlap = 0.0
+            body_part[c].bladder_fx = 0.0
+            body_part[c].bladder_fy = 0.0
         bw_fx = 0.0
         bw_fy = 0.0
         bw_tq = 0.0
@@ -941,7 +986,7 @@ def compute_forces(grains, pairs, near, walls, body, law, settings, update, kick
     b.torque = tq
     b.bladder_torque = tqb
     b.bladder_fn = fnb
-    if present and b.frozen == 0.0:
+    if present and b.frozen == 0.0 and b.driven == 0.0:
         b.ax = fx / b.mass + settings.gravity_x
         b.ay = fy / b.mass + settings.gravity_y
         b.alpha = tq / b.inertia
@@ -974,7 +1019,9 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
               partials, samples, parallel):
     """Advance up to n_steps with the synchronized velocity Verlet scheme.
 
-    parallel: the grain passes run on numba's threads (see `compute_forces`).
+    parallel: the grain passes run on numba's threads (see `compute_forces`). A driven
+    intruder (`driven` 1) follows its prescribed motion (`drive_drift`); the driver's work
+    goes to input_work.
 
     Returns (status, steps_done, samples_written, who_i, who_j, value): the grain (or -2
     the intruder) and partner behind a guard and the value that tripped it. Stops early
@@ -1004,9 +1051,16 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
         if smax > skin_half:
             return ST_DISPLACEMENT, k, nsamp, sarg, -1, smax
         rb_old = b.bladder_radius
+        driven = present and b.driven != 0.0
+        e_body_old = 0.0
+        if driven:
+            bk_old, bg_old = body_energy(body, settings.gravity_x, settings.gravity_y)
+            e_body_old = bk_old + bg_old
         if present:
             cx0, cy0 = disk_centre(body)
-            if b.frozen == 0.0:
+            if driven:
+                drive_drift(body, cx0, cy0, dt)
+            elif b.frozen == 0.0:
                 b.vx += half * b.ax
                 b.vy += half * b.ay
                 b.omega += half * b.alpha
@@ -1040,13 +1094,26 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
                         math.hypot(cx1 - cx0, cy1 - cy0))
         # ---- forces at t + dt, second half kick of the grains
         bladder_fn_old = b.bladder_fn
+        fx_old = b.fx_prev
+        fy_old = b.fy_prev
+        tq_old = b.torque_prev
         et_old = t.elastic_tangential
         ep_old = t.elastic_plate
         en_old = t.elastic_normal
         red = compute_forces(grains, pairs, near, walls, body, law, settings, True, True,
                              partials, parallel)
         # body work rates use the half-step body velocity; add them before the kick
-        if present and b.frozen == 0.0:
+        drive_work = 0.0
+        if driven:
+            # The driver supplies what the body's mechanical energy gained beyond the contact
+            # forces' work (their trapezoid, as in contact_power): at a steady speed that is
+            # -(F . v_com + torque omega) - m g . v_com per unit time.
+            w_contact = 0.5 * ((fx_old + b.fx) * b.vx + (fy_old + b.fy) * b.vy
+                               + (tq_old + b.torque) * b.omega) * dt
+            drive_velocity(body, b.theta)
+            bk_new, bg_new = body_energy(body, settings.gravity_x, settings.gravity_y)
+            drive_work = bk_new + bg_new - e_body_old - w_contact
+        elif present and b.frozen == 0.0:
             b.vx += half * b.ax
             b.vy += half * b.ay
             b.omega += half * b.alpha
@@ -1061,6 +1128,8 @@ def run_steps(n_steps, output_every, grains, pairs, near, walls, body, tally, la
         # bladder's surface), so it is added back here: what remains is dissipation.
         grow_work = 0.5 * (bladder_fn_old + b.bladder_fn) * (b.bladder_radius - rb_old)
         t.input_work += grow_work
+        if driven:
+            t.input_work += drive_work
         # everything the contacts did not store: second order, closes the energy balance
         t.dissipated += -red.contact_power * dt + grow_work - (
             red.elastic_tangential + red.elastic_normal + red.elastic_plate - et_old - en_old

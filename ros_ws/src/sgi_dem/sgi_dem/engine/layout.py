@@ -273,18 +273,21 @@ BODY_FIELDS = (
     ('bladder_overlap', 'worst grain overlap on the bladder / grain radius'),
     ('stalled_steps', 'steps the bladder growth paused'),
     ('bladder_rate', 'bladder radius growth over the last step / dt (m/s)'),
+    ('driven', '1: on a prescribed motion (drive_*), whatever the contact forces'),
+    ('drive_vx', 'prescribed disk-centre velocity x (m/s)'), ('drive_vy', 'same, y (m/s)'),
+    ('drive_omega', 'prescribed angular velocity (rad/s)'),
 )
 BODY_SIZE = 48
 BODY_DTYPE = np.dtype(
     [(name, np.float64, (6,)) if name == 'wall_hist' else (name, np.float64)
-     for name, _ in BODY_FIELDS] + [('_spare', np.float64, (5,))])
+     for name, _ in BODY_FIELDS] + [('_spare', np.float64, (1,))])
 
 # The energy tallies (J unless noted), one record; layout of the saved float64 vector.
 TALLY_FIELDS = (
     ('damping_work', 'dissipated by normal damping'),
     ('friction_work', 'sliding + tangential damping: the rest of dissipated'),
     ('plate_work', 'dissipated by the plate friction'),
-    ('input_work', 'done by the growing bladder'),
+    ('input_work', 'done by the growing bladder and by the driver of a driven intruder'),
     ('elastic_tangential', 'stored in tangential springs now'),
     ('elastic_plate', 'stored in plate springs now'),
     ('elastic_normal', 'stored in normal overlaps now'),
@@ -299,11 +302,12 @@ TALLY_DTYPE = np.dtype([(name, np.float64) for name, _ in TALLY_FIELDS]
 
 # Chunk partials of the parallel passes (damping/tangential power W, elastic J, overlap and
 # its argument, plate power W, plate elastic J, displacement m and its argument or the first
-# bad grain, contact power W, the worst bladder overlap).
+# bad grain, contact power W, the worst bladder overlap, and the body pass's force of the
+# bladder on its grains x, y (N; minus the force of those grains on the intruder).
 PARTIAL_DTYPE = np.dtype([(name, np.float64) for name in (
     'damping_power', 'tangential_power', 'elastic_tangential', 'elastic_normal', 'overlap',
     'overlap_arg', 'plate_power', 'elastic_plate', 'disp', 'bad', 'contact_power',
-    'bladder_overlap')])
+    'bladder_overlap', 'bladder_fx', 'bladder_fy')])
 
 assert BODY_DTYPE.itemsize == 8 * BODY_SIZE and TALLY_DTYPE.itemsize == 8 * TALLY_SIZE
 
