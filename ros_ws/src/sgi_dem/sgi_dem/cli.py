@@ -9,6 +9,9 @@
 - ``python -m sgi_dem.cli campaign --seeds 0 1 2 --out runs/campaign.json`` : ballast 1, 2, 3
   x passive / threshold 70 deg/s, the results table of docs/SIMULATION.md.
 - ``python -m sgi_dem.cli calibrate ...`` : see sgi_dem.calibration.
+- ``python -m sgi_dem.cli kinematic --protocols all --seeds 0 1 --jobs 2 --out
+  docs/results/rom_fit_runs.json`` : the prescribed-motion protocols of sgi_dem.kinematic
+  (one process per run, one numba thread each), every run in one JSON file.
 - ``python -m sgi_dem.cli compile_kernels`` : compile the engine's numba kernels into their
   on-disk cache (scripts/setup_env.sh runs it; about 1 s once the cache is warm).
 """
@@ -243,6 +246,107 @@ def table_main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _kinematic_task(protocol: str, seed: int, scene: Any, sample_every_s: float,
+                    ballast: int) -> dict[str, Any]:
+    """One protocol run in a worker process (one numba thread): its JSON dict, rounded to
+    6 significant digits."""
+    from sgi_dem.kinematic import run_protocol
+
+    run = run_protocol(protocol, seed, scene=scene, sample_every_s=sample_every_s,
+                       ballast_units=ballast, threads=1)
+    return run.to_dict(significant_digits=6)
+
+
+def _machine() -> dict[str, Any]:
+    """Where a result was computed: CPU model and count, OS, Python and library versions."""
+    import os
+    from pathlib import Path
+    import platform
+
+    import numba
+    import numpy
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        names = [ln.split(':', 1)[1].strip() for ln in Path('/proc/cpuinfo').read_text()
+                 .splitlines() if ln.startswith('model name')]
+        cpu = names[0] if names else cpu
+    except OSError:
+        pass
+    return {'cpu': cpu, 'cpu_count': os.cpu_count(), 'os': platform.platform(),
+            'python': platform.python_version(), 'numpy': numpy.__version__,
+            'numba': numba.__version__, 'load_average_1_5_15': list(os.getloadavg())}
+
+
+def kinematic_main(argv: list[str] | None = None) -> int:
+    """Prescribed-motion protocols (sgi_dem.kinematic) x seeds into one JSON file."""
+    parser = argparse.ArgumentParser(prog='sgi_dem.cli kinematic',
+                                     description=kinematic_main.__doc__)
+    _add_scene_args(parser)
+    parser.add_argument('--protocols', nargs='+', default=['all'],
+                        help='protocol names, or all')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1])
+    parser.add_argument('--ballast', type=int, default=2)
+    parser.add_argument('--sample-every', type=float, default=1e-3, metavar='S',
+                        help='sample interval (s); each sample is the mean over it')
+    parser.add_argument('--jobs', type=int, default=2, help='worker processes')
+    parser.add_argument('--out', default='docs/results/rom_fit_runs.json')
+    args = parser.parse_args(argv)
+    import concurrent.futures as cf
+    import datetime as dt
+    import multiprocessing
+    from pathlib import Path
+    import shlex
+    import time
+
+    from sgi_dem.engine import EngineError
+    from sgi_dem.kinematic import PROTOCOLS, SERIES, get_protocol
+
+    if args.jobs < 1:
+        parser.error(f'--jobs must be >= 1, got {args.jobs}')
+    names = list(PROTOCOLS) if args.protocols == ['all'] else args.protocols
+    try:
+        protocols = [get_protocol(name) for name in names]
+    except SgiSimError as exc:
+        parser.error(str(exc))
+    scene = scene_from_args(args)
+    started = dt.datetime.now(dt.UTC)
+    wall0 = time.perf_counter()
+    # the longest runs first: the pool stays busy to the end
+    tasks = sorted(((p.name, seed) for p in protocols for seed in args.seeds),
+                   key=lambda task: -get_protocol(task[0]).duration_s)
+    runs, failures = [], []
+    with cf.ProcessPoolExecutor(max_workers=args.jobs,
+                                mp_context=multiprocessing.get_context('spawn')) as pool:
+        futures = {pool.submit(_kinematic_task, name, seed, scene, args.sample_every,
+                               args.ballast): (name, seed) for name, seed in tasks}
+        for future in cf.as_completed(futures):
+            name, seed = futures[future]
+            try:
+                run = future.result()
+            except (SgiSimError, EngineError) as exc:  # one failed run: record it, go on
+                failures.append({'protocol': name, 'seed': seed, 'error': str(exc)})
+                print(f'kinematic: {name} seed {seed}: {exc}', file=sys.stderr, flush=True)
+                continue
+            runs.append(run)
+            print(json.dumps({'protocol': name, 'seed': seed, 'samples': len(run['series']['t_s']),
+                              'cpu_s': round(run['cpu_s'], 1)}), flush=True)
+    order = {task: k for k, task in enumerate((p.name, s) for p in protocols for s in args.seeds)}
+    runs.sort(key=lambda r: order[(r['protocol'], r['seed'])])
+    doc = {'command': 'python -m sgi_dem.cli kinematic ' + shlex.join(
+               sys.argv[2:] if argv is None else argv),
+           'created_utc': started.strftime('%Y-%m-%dT%H:%M:%SZ'),
+           'wall_s': round(time.perf_counter() - wall0, 1), 'machine': _machine(),
+           'series_units': dict(SERIES), 'significant_digits': 6,
+           'protocols': {p.name: p.to_dict()['segments'] for p in protocols},
+           'runs': runs, 'failures': failures}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, separators=(',', ':')) + '\n')
+    print(f'kinematic: {len(runs)} runs, {len(failures)} failed -> {out}', file=sys.stderr)
+    return 1 if failures else 0
+
+
 def compile_kernels_main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog='python -m sgi_dem.cli compile_kernels',
@@ -258,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {'prepare_bed': prepare_bed_main, 'trial': trial_main,
                 'campaign': campaign_main, 'table': table_main,
-                'compile_kernels': compile_kernels_main}
+                'compile_kernels': compile_kernels_main, 'kinematic': kinematic_main}
     try:
         from sgi_dem.calibration import calibrate_main
 
