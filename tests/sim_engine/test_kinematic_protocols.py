@@ -30,17 +30,20 @@ SHORT = Protocol('short', (Segment(DOWN_S, vy_m_s=-0.3),
 
 
 def test_the_named_protocols_stop_where_they_should():
-    assert set(PROTOCOLS) == {'push_down_0.1', 'push_down_0.3', 'drag_right', 'rotate_ccw',
-                              'inflate_held'}
+    assert set(PROTOCOLS) == {'push_down_0.1', 'push_down_0.3', 'push_turn_0.3', 'drag_right',
+                              'rotate_ccw', 'inflate_held'}
     for speed in (0.1, 0.3):
         p = get_protocol(f'push_down_{speed}')
         (seg,) = p.segments
         assert (seg.vx_m_s, seg.vy_m_s, seg.omega_rad_s, seg.pump_duty) == (0, -speed, 0, 0)
-        assert p.displacement() == pytest.approx((0.0, 0.10, 0.0), abs=1e-15)
-        assert p.duration_s == pytest.approx(0.10 / speed)
+        assert p.displacement() == pytest.approx((0.0, 0.15, 0.0), abs=1e-15)
+        assert p.duration_s == pytest.approx(0.15 / speed)
     for name in ('drag_right', 'rotate_ccw', 'inflate_held'):
         first = PROTOCOLS[name].segments[0]
         assert first.vy_m_s == -0.3 and first.duration_s * 0.3 == pytest.approx(0.06)
+    (turn,) = PROTOCOLS['push_turn_0.3'].segments
+    assert (turn.vx_m_s, turn.vy_m_s, turn.omega_rad_s) == (0.0, -0.3, 3.0)
+    assert PROTOCOLS['push_turn_0.3'].displacement() == pytest.approx((0.0, 0.15, 1.5))
     drag = PROTOCOLS['drag_right']
     assert drag.displacement() == pytest.approx((0.015, 0.06, 0.0))
     assert drag.segments[1] == Segment(0.15, vx_m_s=0.1)

@@ -25,7 +25,10 @@ of mass 4 mm left of the disk centre).
 
 The named protocols (:data:`PROTOCOLS`; depths of the centre below the release point, the
 intruder radius is 0.05 m): ``push_down_0.1`` and ``push_down_0.3`` straight down at 0.1
-and 0.3 m/s to 0.10 m; ``drag_right`` down at 0.3 m/s to 0.06 m, then right at 0.1 m/s for
+and 0.3 m/s to 0.15 m (deeper than any free trial stops); ``push_turn_0.3`` down at 0.3 m/s
+to 0.15 m while turning at
++3 rad/s (a free intruder turns while it sinks: this loads the rim with both motions at once);
+``drag_right`` down at 0.3 m/s to 0.06 m, then right at 0.1 m/s for
 0.15 s; ``rotate_ccw`` down at 0.3 m/s to 0.06 m, then +3 rad/s in place for 0.15 s;
 ``inflate_held`` down at 0.3 m/s to 0.06 m, held 0.02 s, then the pump at duty 1 for 0.12 s
 (the bladder at its default body angle, 225 deg: lower left). ``python -m sgi_dem.cli
@@ -45,6 +48,7 @@ from sgi_common.condition import TrialCondition
 from sgi_dem.errors import TrialError
 from sgi_dem.scene import SceneConfig, default_scene
 
+PUSH_DEPTH_M = 0.15  # the push-down protocols' final depth of the centre (m)
 SUBSTEP_STEPS = 20  # engine steps between the point values averaged into a sample
 DEFAULT_BALLAST_UNITS = 2
 
@@ -128,8 +132,9 @@ def descend(speed_m_s: float, depth_m: float) -> Segment:
 
 
 PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (
-    Protocol('push_down_0.1', (descend(0.1, 0.10),)),
-    Protocol('push_down_0.3', (descend(0.3, 0.10),)),
+    Protocol('push_down_0.1', (descend(0.1, PUSH_DEPTH_M),)),
+    Protocol('push_down_0.3', (descend(0.3, PUSH_DEPTH_M),)),
+    Protocol('push_turn_0.3', (Segment(PUSH_DEPTH_M / 0.3, vy_m_s=-0.3, omega_rad_s=3.0),)),
     Protocol('drag_right', (descend(0.3, 0.06), Segment(0.15, vx_m_s=0.1))),
     Protocol('rotate_ccw', (descend(0.3, 0.06), Segment(0.15, omega_rad_s=3.0))),
     Protocol('inflate_held', (descend(0.3, 0.06), Segment(0.02),
