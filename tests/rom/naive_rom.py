@@ -56,6 +56,8 @@ def resistance(p, pose, vel, rb, rb_dot):
         if vn > 0:
             k_vert = p[L.P_K_DOWN] if n[1] < 0 else p[L.P_K_UP]
             sigma = rho_g * zeta * (p[L.P_K_SIDE] * n[0] ** 2 + k_vert * n[1] ** 2)
+            if p[L.P_PLATE_LENGTH] > 0:
+                sigma = sigma * (1 + p[L.P_PLATE_DRAG] * depth / p[L.P_PLATE_LENGTH])
             a_n = sigma / s + p[L.P_INERTIAL] * p[L.P_DENSITY] * max(n @ w, 0.0)
             a_t += p[L.P_MU_T] * sigma * vn / s ** 2
         A = area * (a_n * np.outer(n, n) + a_t * np.outer(t, t))

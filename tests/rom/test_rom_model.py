@@ -19,9 +19,11 @@ from sgi_dem.rom.trial import RomTrial, run_rom_trial, simulate
 from sgi_dem.scene import default_scene
 
 COEFFS = RomCoefficients(k_down=300.0, k_side=150.0, k_up=1.0, inertial=2.0, mu_t=0.3,
-                         tau_rest=5.0, janssen_length_m=0.053, bubble_factor=0.8)
+                         tau_rest=5.0, janssen_length_m=0.053, bubble_factor=0.8,
+                         plate_drag=0.7)
 NONE = RomCoefficients(k_down=0.0, k_side=0.0, k_up=0.0, inertial=0.0, mu_t=0.0,
-                       tau_rest=0.0, janssen_length_m=0.053, bubble_factor=0.0)
+                       tau_rest=0.0, janssen_length_m=0.053, bubble_factor=0.0,
+                       plate_drag=0.0)
 
 
 def _model(coefficients=COEFFS, ballast=2, **kw):

@@ -70,4 +70,21 @@ def compile_kernels() -> float:
     for threads in thread_counts:
         for periodic in (False, True):
             _exercise(periodic, threads)
+    _exercise_rom()
     return time.monotonic() - start
+
+
+def _exercise_rom() -> None:
+    """A few steps and a force evaluation of the reduced-order model (its kernels cache too)."""
+    from sgi_dem.rom.model import RomCoefficients, RomModel
+    from sgi_dem.scene import default_scene
+
+    coefficients = RomCoefficients(k_down=1.0, k_side=1.0, k_up=1.0, inertial=1.0, mu_t=0.1,
+                                   tau_rest=1.0, janssen_length_m=1.0, bubble_factor=1.0,
+                                   plate_drag=1.0)
+    model = RomModel(default_scene(), 2, coefficients)
+    state = model.init()
+    model.step(state, 5, 0.0)
+    model.step(state, 5, 1.0)
+    model.forces(np.array([[0.0, 0.0, 0.0]]), np.array([[0.0, -0.1, 0.0]]), np.array([0.0]),
+                 np.array([0.0]))

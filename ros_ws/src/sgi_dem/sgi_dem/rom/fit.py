@@ -9,12 +9,17 @@ torque about the centre) weighs the same: a channel's residuals are divided by i
 (with a floor of 0.05 N, or 0.05 N x the radius for torques, so a channel that is nearly
 zero is not blown up) and by the square root of its sample count.
 
-``k_up`` is not fitted: lifting an element must carry the grains above it, one lithostatic
-stress (k_up = 1). Free trials are never used here: they are the validation.
+Held fixed (:data:`DEFAULT_FIXED`): ``k_up`` = 1, since lifting an element must carry the grains
+above it, one lithostatic stress; and ``janssen_length_m`` = 10 m, that is no saturation over
+the trials' depths (zeta = z within 1 %): fitted freely on the project's runs it runs past
+any bound (27 m), the DEM's resistance keeps growing faster than linearly with depth over the
+10 cm of the push-down runs, and ``plate_drag`` carries that growth. Free trials are never
+used here: they are the validation.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import json
 import math
@@ -26,10 +31,10 @@ import numpy as np
 from sgi_dem.rom.model import RomCoefficients, RomConfigError, RomModel
 from sgi_dem.scene import SceneConfig
 
-FITTED = ('k_down', 'k_side', 'inertial', 'mu_t', 'tau_rest', 'janssen_length_m',
-          'bubble_factor')
 START = RomCoefficients(k_down=200.0, k_side=100.0, k_up=1.0, inertial=1.0, mu_t=0.3,
-                        tau_rest=5.0, janssen_length_m=0.053, bubble_factor=1.0)
+                        tau_rest=5.0, janssen_length_m=0.053, bubble_factor=1.0,
+                        plate_drag=1.0)
+DEFAULT_FIXED = {'k_up': 1.0, 'janssen_length_m': 10.0}
 FORCE_FLOOR_N = 0.05
 CHANNELS = ('fx_n', 'fy_n', 'torque_centre_nm')
 
@@ -49,23 +54,34 @@ class KinematicSeries:
     resistance: np.ndarray
 
 
-def series_from_run(run: dict[str, Any], radius_m: float) -> KinematicSeries:
-    """Convert one run of the kinematic JSON (``sgi_dem.kinematic.KinematicRun.to_dict``)."""
+def series_from_run(run: dict[str, Any], radius_m: float,
+                    skip_before_s: float = 0.0) -> KinematicSeries:
+    """Convert one run of the kinematic JSON (``sgi_dem.kinematic.KinematicRun.to_dict``),
+    keeping the samples from ``skip_before_s`` (s) on.
+
+    The ROM's free surface is where the disk touched the bed at the release: centre
+    y = R - depth."""
     try:
-        t = np.asarray(run['t_s'], float)
-        depth = np.asarray(run['depth_m'], float)
-        poses = np.stack([np.asarray(run['x_m'], float), radius_m - depth,
-                          np.asarray(run['theta_rad'], float)], axis=1)
-        velocities = np.stack([np.asarray(run[k], float) for k in ('vx', 'vy', 'omega')], 1)
-        radius = np.asarray(run['bladder_radius_m'], float)
-        resistance = np.stack([np.asarray(run[k], float) for k in CHANNELS], axis=1)
+        series = run['series']
+        t = np.asarray(series['t_s'], float)
+        depth = np.asarray(series['depth_m'], float)
+        poses = np.stack([np.asarray(series['x_m'], float), radius_m - depth,
+                          np.asarray(series['theta_rad'], float)], axis=1)
+        velocities = np.stack([np.asarray(series[k], float)
+                               for k in ('vx_m_s', 'vy_m_s', 'omega_rad_s')], axis=1)
+        radius = np.asarray(series['bladder_radius_m'], float)
+        resistance = np.stack([np.asarray(series[k], float) for k in CHANNELS], axis=1)
         name, seed = str(run['protocol']), int(run['seed'])
     except KeyError as exc:
         raise RomConfigError('kinematic run', sorted(run), f'lacks {exc}') from exc
-    rate = np.gradient(radius, t) if len(t) > 1 else np.zeros_like(radius)
-    return KinematicSeries(name=name, seed=seed, poses=poses, velocities=velocities,
-                           bubble_radius=radius, bubble_rate=np.maximum(rate, 0.0),
-                           resistance=resistance)
+    rate = np.maximum(np.gradient(radius, t) if len(t) > 1 else np.zeros_like(radius), 0.0)
+    keep = t >= skip_before_s
+    if not keep.any():
+        raise RomConfigError('kinematic run', f'{name} seed {seed}',
+                             f'has no sample after {skip_before_s} s')
+    return KinematicSeries(name=name, seed=seed, poses=poses[keep],
+                           velocities=velocities[keep], bubble_radius=radius[keep],
+                           bubble_rate=rate[keep], resistance=resistance[keep])
 
 
 def load_runs(path: str | Path, radius_m: float) -> tuple[list[KinematicSeries], dict]:
@@ -75,12 +91,21 @@ def load_runs(path: str | Path, radius_m: float) -> tuple[list[KinematicSeries],
     if not isinstance(runs, list) or not runs:
         raise RomConfigError('kinematic file', str(path), 'has no "runs" list')
     header = {k: v for k, v in data.items() if k != 'runs'}
-    return [series_from_run(r, radius_m) for r in runs], header
+    protocols = data.get('protocols', {})
+    series = []
+    for run in runs:
+        phases = protocols.get(run.get('protocol'), [])
+        # A multi-phase protocol's first phase is the push to depth that the push-down
+        # runs measure already; fitted in every run it would outweigh them.
+        lead_in = float(phases[0]['duration_s']) if len(phases) > 1 else 0.0
+        series.append(series_from_run(run, radius_m, skip_before_s=lead_in))
+    return series, header
 
 
-def _coefficients(log_values: np.ndarray) -> RomCoefficients:
-    values = dict(zip(FITTED, np.exp(log_values), strict=True))
-    return RomCoefficients(k_up=1.0, **{k: float(v) for k, v in values.items()})
+def _coefficients(log_values: np.ndarray, fitted: tuple[str, ...],
+                  fixed: dict[str, float]) -> RomCoefficients:
+    values = dict(zip(fitted, np.exp(log_values), strict=True))
+    return RomCoefficients(**fixed, **{k: float(v) for k, v in values.items()})
 
 
 @dataclass(frozen=True)
@@ -92,6 +117,8 @@ class FitResult:
     cost: float
     iterations: int
     per_run: list[dict[str, Any]]
+    fitted: tuple[str, ...]
+    fixed: dict[str, float]
 
 
 class _Problem:
@@ -121,19 +148,32 @@ class _Problem:
         model = RomModel(self.scene, self.ballast, coefficients)
         return model.forces(self.poses, self.vel, self.radii, self.rates)[:, :3]
 
-    def residuals(self, log_values: np.ndarray) -> np.ndarray:
-        diff = self.model_forces(_coefficients(log_values)) - self.target
+    def residuals(self, coefficients: RomCoefficients) -> np.ndarray:
+        diff = self.model_forces(coefficients) - self.target
         return (diff * self.weights).ravel()
 
 
 def fit(runs: list[KinematicSeries], scene: SceneConfig, ballast: int = 2,
-        start: RomCoefficients = START, max_iterations: int = 60) -> FitResult:
-    """Levenberg-Marquardt on log-coefficients (see the module docstring)."""
+        start: RomCoefficients = START, fixed: dict[str, float] | None = None,
+        max_iterations: int = 60) -> FitResult:
+    """Levenberg-Marquardt on log-coefficients (see the module docstring).
+
+    ``fixed`` names coefficients held at a value (default :data:`DEFAULT_FIXED`); every
+    other coefficient is fitted from ``start``."""
     if not runs:
         raise RomConfigError('runs', runs, 'nothing to fit')
+    fixed = dict(DEFAULT_FIXED if fixed is None else fixed)
+    unknown = set(fixed) - {f.name for f in dataclasses.fields(RomCoefficients)}
+    if unknown:
+        raise RomConfigError('fixed', sorted(unknown), 'not a ROM coefficient')
+    fitted = tuple(f.name for f in dataclasses.fields(RomCoefficients) if f.name not in fixed)
     problem = _Problem(runs, scene, ballast)
-    x = np.log(np.array([getattr(start, k) for k in FITTED]))
-    r = problem.residuals(x)
+
+    def residuals(log_values: np.ndarray) -> np.ndarray:
+        return problem.residuals(_coefficients(log_values, fitted, fixed))
+
+    x = np.log(np.array([getattr(start, k) for k in fitted]))
+    r = residuals(x)
     cost = 0.5 * float(r @ r)
     damping = 1e-2
     iterations = 0
@@ -144,14 +184,14 @@ def fit(runs: list[KinematicSeries], scene: SceneConfig, ballast: int = 2,
             h = 1e-5
             xp = x.copy()
             xp[i] += h
-            jac[:, i] = (problem.residuals(xp) - r) / h
+            jac[:, i] = (residuals(xp) - r) / h
         jtj = jac.T @ jac
         grad = jac.T @ r
         improved = False
         while damping < 1e8:
             step = np.linalg.solve(jtj + damping * np.diag(np.diag(jtj) + 1e-12), -grad)
             x_new = x + np.clip(step, -2.0, 2.0)
-            r_new = problem.residuals(x_new)
+            r_new = residuals(x_new)
             cost_new = 0.5 * float(r_new @ r_new)
             if math.isfinite(cost_new) and cost_new < cost:
                 improved = True
@@ -163,7 +203,7 @@ def fit(runs: list[KinematicSeries], scene: SceneConfig, ballast: int = 2,
             damping *= 4.0
         if not improved or converged:
             break
-    coefficients = _coefficients(x).validate()
+    coefficients = _coefficients(x, fitted, fixed).validate()
     forces = problem.model_forces(coefficients)
     per_run = []
     start_row = 0
@@ -179,12 +219,12 @@ def fit(runs: list[KinematicSeries], scene: SceneConfig, ballast: int = 2,
         per_run.append(entry)
         start_row += n
     return FitResult(coefficients=coefficients, cost=cost, iterations=iterations,
-                     per_run=per_run)
+                     per_run=per_run, fitted=fitted, fixed=fixed)
 
 
 def write_coefficients(result: FitResult, path: str | Path, provenance: dict[str, Any]) -> None:
     """The coefficients file :func:`sgi_dem.rom.model.load_coefficients` reads."""
     data = {'coefficients': result.coefficients.to_dict(), 'fit': {
-        'cost': result.cost, 'iterations': result.iterations, 'fitted': list(FITTED),
-        'fixed': {'k_up': 1.0}, 'per_run': result.per_run}, **provenance}
+        'cost': result.cost, 'iterations': result.iterations, 'fitted': list(result.fitted),
+        'fixed': result.fixed, 'per_run': result.per_run}, **provenance}
     Path(path).write_text(json.dumps(data, indent=1) + '\n')

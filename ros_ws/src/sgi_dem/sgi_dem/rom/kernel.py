@@ -12,7 +12,8 @@ an element at depth z below the free surface (y = 0), outward normal n, tangent 
 moving at v (rigid motion plus, on the bubble, its growth), area dA (the cell thickness
 times the arc length; on the bubble times the bubble factor) feels
 
-    sigma_f = rho_b g zeta(z) shape(n),  zeta(z) = lambda (1 - exp(-z / lambda))
+    sigma_f = rho_b g zeta(z) shape(n) (1 + c_p z / lambda_p),
+    zeta(z) = lambda (1 - exp(-z / lambda)),  lambda_p = t / (2 c_plate)
     shape(n) = k_side n_x^2 + (k_down if n_y < 0 else k_up) n_y^2
     f = -dA [a_n (n.v) n + a_t (t.v) t]
     a_n = sigma_f / s + c_i rho_b max(n.v_rigid, 0)        on advancing elements (n.v > 0)
@@ -49,6 +50,8 @@ from .layout import (
     P_N_RIM,
     P_OFFSET_X,
     P_OFFSET_Y,
+    P_PLATE_DRAG,
+    P_PLATE_LENGTH,
     P_R_MAX,
     P_RADIUS,
     P_TAU_REST,
@@ -102,6 +105,7 @@ def accumulate(params, x, y, theta, vx, vy, om, rb, rb_dot, D, Qu, F):
         F[a] = 0.0
     radius = params[P_RADIUS]
     lam = params[P_JANSSEN]
+    plate_length = params[P_PLATE_LENGTH]
     rho_g = params[P_DENSITY] * params[P_GRAVITY]
     thick = params[P_THICKNESS]
     vreg2 = params[P_V_REG] ** 2
@@ -166,6 +170,8 @@ def accumulate(params, x, y, theta, vx, vy, om, rb, rb_dot, D, Qu, F):
         if vn > 0.0:
             k_vert = params[P_K_DOWN] if ny < 0.0 else params[P_K_UP]
             sigma = rho_g * zeta * (params[P_K_SIDE] * nx * nx + k_vert * ny * ny)
+            if plate_length > 0.0:
+                sigma *= 1.0 + params[P_PLATE_DRAG] * depth / plate_length
             a_n = sigma / s + params[P_INERTIAL] * params[P_DENSITY] * max(nx * wx + ny * wy,
                                                                            0.0)
             a_t += params[P_MU_T] * sigma * vn / s2

@@ -29,7 +29,9 @@ P_VOLUME_RATE = 19  # m^3/s at duty 1
 P_V_REG = 20       # regularisation speed of the direction of motion (m/s)
 P_N_RIM = 21       # rim elements
 P_N_BUBBLE = 22    # bubble elements
-P_SIZE = 23
+P_PLATE_DRAG = 23  # mobilised plate friction: sigma_f x (1 + plate_drag z / lambda_p)
+P_PLATE_LENGTH = 24  # lambda_p = t / (2 c_plate), the cell's Janssen length (m; 0: none)
+P_SIZE = 25
 
 # state: the disk centre in the cell frame (free surface y = 0) ...
 S_X = 0            # m

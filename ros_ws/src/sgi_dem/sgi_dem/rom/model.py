@@ -66,7 +66,9 @@ class RomCoefficients:
     """The resistance law's coefficients (dimensionless unless a unit is given; docs/ROM.md).
 
     Stresses are in units of the lithostatic scale rho_b g zeta(z), with
-    zeta = janssen_length_m (1 - exp(-z / janssen_length_m)).
+    zeta = janssen_length_m (1 - exp(-z / janssen_length_m)); ``plate_drag`` scales the
+    plate friction of the grains an advancing element sets moving, relative to the cell's
+    Janssen length t / (2 c_plate) (0 without plate friction).
     """
 
     k_down: float
@@ -77,6 +79,7 @@ class RomCoefficients:
     tau_rest: float
     janssen_length_m: float
     bubble_factor: float
+    plate_drag: float = 0.0
 
     def validate(self) -> RomCoefficients:
         for f in fields(self):
@@ -107,8 +110,8 @@ class RomCoefficients:
 
 
 def load_coefficients(path: str | Path | None = None) -> tuple[RomCoefficients, dict[str, Any]]:
-    """The fitted coefficients and the fit's record (the file ``python -m sgi_dem.cli
-    rom_fit`` writes; default: the package's)."""
+    """The fitted coefficients and the fit's record (the file ``python -m sgi_dem.rom fit``
+    writes; default: the package's)."""
     path = Path(path) if path is not None else COEFFICIENTS_FILE
     try:
         data = json.loads(path.read_text())
@@ -168,6 +171,9 @@ class RomModel:
         p[L.P_R_MAX] = scene.bladder.radius_max_m
         p[L.P_VOLUME_RATE] = scene.bladder.volume_rate_m3_s
         p[L.P_V_REG] = v_reg_m_s
+        p[L.P_PLATE_DRAG] = c.plate_drag
+        p[L.P_PLATE_LENGTH] = (scene.thickness_m / (2.0 * scene.plate_friction)
+                               if scene.plate_friction_on and scene.plate_friction > 0 else 0.0)
         p[L.P_N_RIM] = n_rim
         p[L.P_N_BUBBLE] = n_bubble
         self.params = p
