@@ -1,7 +1,7 @@
 """The DEM reference ensemble that cheaper models are judged against.
 
     python bench/dem_reference_trials.py [--seeds 0 1 2] [--duration 0.7] [--jobs 1]
-        [--conditions NAME ...] [--out docs/results/dem_reference_trials.json]
+        [--conditions NAME ...] [--rung default] [--out docs/results/dem_reference_trials.json]
 
 Each trial is the engine alone (``sgi_dem.trial.run_trial``, the lab's threshold rule fed
 with the true omega at 500 Hz, one numba thread) on a cached bed of the default scene, for
@@ -9,6 +9,11 @@ the conditions of :data:`CONDITIONS`: the paper's Fig. 3b ballast sweep (passive
 threshold 70 deg/s) and held-out ones that no model is fitted on (4 ballast units,
 thresholds 40 and 110 deg/s, the bladder at 180 deg). Every condition runs on the same bed
 seeds, so differences between models are paired on beds.
+
+``--rung`` runs the same trials with the numerics of one rung of the fidelity ladder
+(:data:`RUNGS`: scene changes that keep the beds, so rungs are paired on beds too): the
+default numerics, dt halved or doubled, the contact stiffness factor doubled or halved
+(the time step follows the stiffness by the engine's rule).
 
 The output JSON (resumable: trials already in it are skipped) keeps each trial's summary
 (rotation deg CCW, drift m, depth m, t0 s, CPU s) and its trajectory sampled every 10 ms
@@ -40,6 +45,18 @@ CONDITIONS = ('b1 off', 'b2 off', 'b3 off', 'b1 threshold 70', 'b2 threshold 70'
               'b2 threshold 70 bladder 180')
 HELD_OUT = ('b4 off', 'b2 threshold 40', 'b2 threshold 110', 'b2 threshold 70 bladder 180')
 
+# Numerical rungs: (what it changes, scene changes). The default time step is the engine's
+# rule, t_c / 25 = 2.10 us on these beds; a stiffness factor change moves it by the rule.
+RUNGS: dict[str, tuple[str, dict]] = {
+    'default': ('the default numerics', {}),
+    'dt_half': ('dt 1.05 us, half the rule', {'dt_s': 1.05e-6}),
+    'dt_double': ('dt 4.2 us, twice the rule', {'dt_s': 4.2e-6}),
+    'stiffness_double': ('contact stiffness factor 20 (default 10)',
+                         {'contact__stiffness_factor': 20.0}),
+    'stiffness_half': ('contact stiffness factor 5 (default 10)',
+                       {'contact__stiffness_factor': 5.0}),
+}
+
 
 _NAME = re.compile(r'^b(\d+) (off|on|threshold (\d+(?:\.\d+)?))(?: bladder (-?\d+(?:\.\d+)?))?$')
 
@@ -57,28 +74,33 @@ def parse_condition(name: str) -> tuple[int, str, float, float | None]:
             float(angle) if angle is not None else None)
 
 
-def condition_scene(name: str):
-    """(scene, TrialCondition) of a named condition on the default scene."""
+def condition_scene(name: str, rung: str = 'default'):
+    """(scene, TrialCondition) of a named condition on the default scene, with the
+    numerics of ``rung`` (:data:`RUNGS`)."""
     from sgi_common.condition import TrialCondition
     from sgi_dem.scene import default_scene
 
     ballast, mode, omega_start, angle = parse_condition(name)
     scene = default_scene()
+    changes = dict(RUNGS[rung][1])
     if angle is not None:
-        scene = scene.with_changes(bladder__angle_deg=angle)
+        changes['bladder__angle_deg'] = angle
+    if changes:
+        scene = scene.with_changes(**changes)
     return scene, TrialCondition(ballast_units=ballast, mode=mode, omega_start_dps=omega_start)
 
 
-def _trial(job: tuple[str, int, float]) -> dict:
-    name, seed, duration_s = job
+def _trial(job: tuple[str, int, float, str]) -> dict:
+    name, seed, duration_s, rung = job
     import numpy as np
     from sgi_common.control.trial_controller import threshold_controller
     from sgi_dem.bed import get_bed
     from sgi_dem.scene import default_scene
     from sgi_dem.trial import run_trial
 
-    scene, condition = condition_scene(name)
-    bed = get_bed(default_scene(), seed)  # the bladder angle does not change the bed
+    scene, condition = condition_scene(name, rung)
+    # neither the bladder angle nor a rung's dt or stiffness factor changes the bed
+    bed = get_bed(default_scene(), seed)
     cpu0 = time.process_time()
     result = run_trial(scene, condition, seed, threshold_controller, duration_s=duration_s,
                        bed=bed, threads=1)
@@ -86,7 +108,7 @@ def _trial(job: tuple[str, int, float]) -> dict:
     s = result.series
     every = max(1, int(round(SERIES_EVERY_S / float(np.median(np.diff(s['t']))))))
     pick = slice(None, None, every)
-    return {'condition': name, 'seed': seed, 'cpu_s': cpu_s,
+    return {'condition': name, 'seed': seed, 'rung': rung, 'cpu_s': cpu_s,
             'final_rotation_deg': result.final_rotation_deg, 'drift_m': result.drift_m,
             'z_max_m': result.z_max_m, 't0_s': result.t0_s, 'dt_s': result.dt_s,
             'duration_s': duration_s,
@@ -123,6 +145,7 @@ def main() -> int:
     p.add_argument('--jobs', type=int, default=1)
     p.add_argument('--conditions', nargs='+', default=list(CONDITIONS), metavar='NAME',
                    help='names like "b2 threshold 70 bladder 180" (default: the list above)')
+    p.add_argument('--rung', choices=list(RUNGS), default='default')
     p.add_argument('--out', type=Path, default=DEFAULT_OUT)
     args = p.parse_args()
     for name in args.conditions:
@@ -139,12 +162,18 @@ def main() -> int:
         print(f'{args.out}: engine version {data["engine_version"]} != {engine_version}: '
               'starting afresh', file=sys.stderr)
         data = {'trials': []}
-    done = {(t['condition'], t['seed']) for t in data['trials']}
-    jobs = [(name, seed, args.duration) for name in args.conditions for seed in args.seeds
-            if (name, seed) not in done]
+    for trial in data['trials']:
+        trial.setdefault('rung', 'default')  # written before rungs existed
+    done = {(t['rung'], t['condition'], t['seed']) for t in data['trials']}
+    command = 'python bench/dem_reference_trials.py ' + ' '.join(sys.argv[1:])
+    history = data.get('commands', [data['command']] if 'command' in data else [])
+    jobs = [(name, seed, args.duration, args.rung) for name in args.conditions
+            for seed in args.seeds if (args.rung, name, seed) not in done]
     data.update({'engine_version': engine_version, 'machine': machine_description(),
-                 'command': 'python bench/dem_reference_trials.py ' + ' '.join(sys.argv[1:]),
+                 'command': command, 'commands': history + [command],
                  'held_out': list(HELD_OUT),
+                 'rungs': {k: {'description': d, 'scene_changes': c}
+                           for k, (d, c) in RUNGS.items()},
                  'conditions': {**data.get('conditions', {}), **{
                      k: dict(zip(('ballast', 'mode', 'omega_start_dps', 'bladder_angle_deg'),
                                  parse_condition(k), strict=True)) for k in args.conditions}}})
@@ -154,8 +183,9 @@ def main() -> int:
             data['trials'].append(row)
             data['updated'] = dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')
             args.out.write_text(json.dumps(data, indent=0))
-            print(f"{row['condition']} seed {row['seed']}: rot {row['final_rotation_deg']:.1f}"
-                  f" deg, drift {100 * row['drift_m']:.2f} cm, depth "
+            print(f"{row['rung']}: {row['condition']} seed {row['seed']}: rot "
+                  f"{row['final_rotation_deg']:.1f} deg, drift {100 * row['drift_m']:.2f} cm, "
+                  f"depth "
                   f"{100 * row['z_max_m']:.2f} cm, cpu {row['cpu_s']:.0f} s", flush=True)
     return 0
 
