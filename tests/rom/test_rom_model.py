@@ -211,3 +211,24 @@ def test_bad_coefficients_are_refused():
         dataclasses.replace(COEFFS, mu_t=float('inf')).validate()
     with pytest.raises(RomConfigError, match='unknown'):
         RomCoefficients.from_dict({**COEFFS.to_dict(), 'k_extra': 1.0})
+
+
+def test_the_packaged_coefficients_are_what_the_fit_gives_from_the_committed_runs():
+    """The coefficients the ROM plant loads are not typed in: refitting the kinematic runs
+    the file names gives them again, and the fit's record says where they came from."""
+    from pathlib import Path
+
+    from sgi_dem.rom.fit import fit, load_runs
+    from sgi_dem.rom.model import COEFFICIENTS_FILE, load_coefficients
+
+    packaged, record = load_coefficients()
+    assert Path(COEFFICIENTS_FILE).name == 'coefficients.json'
+    assert record['command'].startswith('python -m sgi_dem.rom fit')
+    assert set(record['fit']['fixed']) == {'k_up', 'janssen_length_m'}
+    top = Path(__file__).resolve().parents[2]
+    runs = []
+    for entry in record['runs_files']:
+        runs += load_runs(top / entry['file'], default_scene().intruder.radius_m)[0]
+    refit = fit(runs, default_scene())
+    for name, value in packaged.to_dict().items():
+        assert getattr(refit.coefficients, name) == pytest.approx(value, rel=1e-3, abs=1e-9), name
