@@ -60,6 +60,7 @@ class PlantKind(StrEnum):
     """What plays the intruder in a simulated trial."""
 
     DEM = 'dem'            # the DEM scene (sgi_dem.trial.SimTrial)
+    ROM = 'rom'            # the reduced-order model fitted to the DEM (sgi_dem.rom)
     SCRIPTED = 'scripted'  # a scripted rotation profile (not physics; tests)
 
 

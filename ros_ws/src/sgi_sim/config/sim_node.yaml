@@ -45,5 +45,6 @@
     dem.side_wall: none
     dem.threads: 1
     dem.side_wall_gap_m: 0.01
+    rom.coefficients_file: ''
     http.token_file: ''
     diagnostics_period_s: 1.0

@@ -256,6 +256,37 @@ class DemPlant:
             bladder_radius_m=float(s.bladder_radius_m), pump_duty=self._duty)
 
 
+class RomPlant(DemPlant):
+    """The reduced-order model (:class:`sgi_dem.rom.trial.RomTrial`) behind the same adapter
+    as the DEM: the same frames, signs and units (the centre of mass in ``sgi_cell``)."""
+
+    name = 'rom'
+
+    def __init__(self, trial, coefficients_source: str = '') -> None:
+        super().__init__(trial)
+        self.coefficients_source = coefficients_source
+
+    @classmethod
+    def from_settings(cls, ballast: int, scene_file: str = '',
+                      coefficients_file: str = '') -> RomPlant:
+        """The ROM of the scene (default: the project's) with the fitted coefficients
+        (default: the package's file); errors name the setting."""
+        from sgi_dem.rom.model import RomError, RomModel, load_coefficients
+        from sgi_dem.rom.trial import RomTrial
+        from sgi_dem.scene import SceneConfig, default_scene
+
+        try:
+            scene = SceneConfig.from_yaml(scene_file) if scene_file else default_scene()
+            coefficients, record = load_coefficients(coefficients_file or None)
+            condition = TrialCondition(ballast_units=int(ballast), mode=Mode.OFF)
+            trial = RomTrial(RomModel(scene, int(ballast), coefficients), condition)
+        except (RomError, ConditionError) as exc:
+            raise SimConfigError('dem.ballast, dem.scene_file, rom.coefficients_file',
+                                 (ballast, scene_file, coefficients_file), str(exc)) from exc
+        source = coefficients_file or 'packaged'
+        return cls(trial, f'{source} (fitted {record.get("date", "?")})')
+
+
 class HoldAfter:
     """Wraps a plant so it only computes while the intruder moves: from the release for
     ``duration_s``.

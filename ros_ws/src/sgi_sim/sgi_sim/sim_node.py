@@ -35,7 +35,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from sgi_sim import ros_conv
 from sgi_sim.imu_model import ImuModel, ImuModelConfig
-from sgi_sim.plant import DemPlant, HoldAfter, ScriptedPlant
+from sgi_sim.plant import DemPlant, HoldAfter, RomPlant, ScriptedPlant
 from sgi_sim.runner import Answer, HopLog, RunnerSettings, SimRunner
 from sgi_sim.sim_clock import (
     NS_PER_S,
@@ -234,6 +234,15 @@ class SimNode(QuietEvents, Node):
                 raise SimConfigError('dem.side_wall', p['dem.side_wall'],
                                      'needs plant dem (the scripted stand-in has no walls)')
             return ScriptedPlant()
+        if p['plant'] == 'rom':
+            if p['dem.side_wall'] != 'none':
+                raise SimConfigError('dem.side_wall', p['dem.side_wall'],
+                                     'needs plant dem (the ROM models no side walls)')
+            plant = RomPlant.from_settings(p['dem.ballast'], p['dem.scene_file'],
+                                           p['rom.coefficients_file'])
+            self.get_logger().info(f'ROM plant: ballast {p["dem.ballast"]}, coefficients '
+                                   f'{plant.coefficients_source}')
+            return plant
         side_wall = side_wall_of(p['dem.side_wall'])
         wall_text = '' if side_wall is None else (
             f', {side_wall} side wall {p["dem.side_wall_gap_m"]} m from the rim (walled bed)')

@@ -33,7 +33,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'topics/services; http: serve the firmware HTTP contract '
               '(the device emulators) so the real bridge and release nodes run',
               choices=INTERFACES, read_only=True),
-    ParamSpec('plant', 'dem', 'dem: the DEM scene (sgi_dem.trial.SimTrial); scripted: '
+    ParamSpec('plant', 'dem', 'dem: the DEM scene (sgi_dem.trial.SimTrial); rom: the '
+              'reduced-order model fitted to the DEM (sgi_dem.rom; no side walls); scripted: '
               "the bridge's ScriptedRotation(reactive) stand-in (not physics)",
               choices=PLANTS, read_only=True),
     ParamSpec('time_mode', 'lockstep', 'lockstep: the next sample waits for the ack of the '
@@ -105,12 +106,14 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               's', 0.001, 60.0, read_only=True),
     ParamSpec('recorder_status_timeout_s', 3.0, 'release interlock: recorder/status older '
               'than this is stale, s (sim)', 's', 0.001, 600.0, read_only=True),
-    ParamSpec('dem.ballast', 2, 'ballast units in the intruder (DEM plant)', '', 0, 3,
+    ParamSpec('dem.ballast', 2, 'ballast units in the intruder (DEM and ROM plants)', '', 0, 3,
               read_only=True),
     ParamSpec('dem.bed_seed', 0, 'seed of the prepared bed (DEM plant; cached by scene+seed)',
               min_value=0, max_value=SEED_MAX, read_only=True),
-    ParamSpec('dem.scene_file', '', 'scene YAML (empty: config/scene_default.yaml)',
-              read_only=True),
+    ParamSpec('dem.scene_file', '', 'scene YAML (empty: config/scene_default.yaml; DEM and '
+              'ROM plants)', read_only=True),
+    ParamSpec('rom.coefficients_file', '', 'ROM plant: the fitted coefficients JSON (empty: '
+              "the package's, written by python -m sgi_dem.rom fit)", read_only=True),
     ParamSpec('dem.side_wall', 'none', 'none: periodic region, intruder at its centre; '
               'left/right: a vertical wall that side (walled region, bladder mirrored away '
               'from the wall; needs a walled bed)', choices=SIDE_WALLS, read_only=True),
