@@ -9,7 +9,8 @@ Fig. 3c). The optimum per ballast is the omega_start of the smallest |rotation|.
 
 ``--dem-check`` then runs the DEM reference tool (bench/dem_reference_trials.py, same beds
 as every other reference trial) at each optimum and +-10 deg/s, and reports the DEM's mean
-+- SE there, beside the ROM's values: whether the optimum the ROM finds is the DEM's too.
++- SE there and at every other threshold the reference holds for these ballasts, beside
+the ROM's values: whether the optimum the ROM finds is the DEM's too.
 The paper's plateau (60-80 deg/s for its intruder) is printed beside, not fitted to.
 
 Writes docs/BENCHMARKS.md (section threshold_map), docs/results/threshold_map.json and
@@ -22,6 +23,7 @@ import argparse
 import json
 import math
 from pathlib import Path
+import re
 import statistics
 import subprocess
 import sys
@@ -88,6 +90,14 @@ def dem_check(result: dict, jobs: int) -> None:
     subprocess.run([sys.executable, str(TOP / 'bench' / 'dem_reference_trials.py'),
                     '--jobs', str(jobs), '--conditions', *names], check=True)
     reference = json.loads((RESULTS / 'dem_reference_trials.json').read_text())
+    # every threshold condition the reference holds for these ballasts (default bladder
+    # angle), not only the check's: the DEM's own coarse map beside the ROM's
+    pattern = re.compile(r'^b(\d+) threshold (\d+(?:\.\d+)?)$')
+    held = {t['condition'] for t in reference['trials']
+            if t.get('rung', 'default') == 'default' and pattern.match(t['condition'])
+            and pattern.match(t['condition']).group(1) in result['ballast']}
+    names = sorted(set(names) | held, key=lambda n: (int(pattern.match(n).group(1)),
+                                                     float(pattern.match(n).group(2))))
     checks = []
     for name in names:
         trials = [t for t in reference['trials']
@@ -95,8 +105,8 @@ def dem_check(result: dict, jobs: int) -> None:
         rot = [t['final_rotation_deg'] for t in trials]
         ballast = name.split()[0][1:]
         omega = float(name.split()[2])
-        rom = next(r for r in result['ballast'][ballast]['threshold']
-                   if abs(r['omega_start_dps'] - omega) < 1e-9)
+        rom = next((r for r in result['ballast'][ballast]['threshold']
+                    if abs(r['omega_start_dps'] - omega) < 1e-9), {'rotation_deg': None})
         checks.append({'condition': name, 'beds': len(rot), 'dem_mean': statistics.fmean(rot),
                        'dem_se': statistics.stdev(rot) / math.sqrt(len(rot))
                        if len(rot) > 1 else float('nan'), 'rom': rom['rotation_deg']})
@@ -158,12 +168,13 @@ def _markdown(result: dict) -> str:
         lines.append(f"| {ballast} | {_deg(e['off'])} | {_deg(e['on'])} | "
                      f"{best['omega_start_dps']:g} | {_deg(best)} | {t0} | {_deg(at70)} |")
     if result.get('dem_check'):
-        lines += ['', 'Checked on the DEM (bench/dem_reference_trials.py, the same beds): ', '',
+        lines += ['', 'On the DEM (bench/dem_reference_trials.py, the same beds; the ROM optimum '
+                  '+- 10 deg/s and every other threshold the reference holds): ', '',
                   '| condition | beds | DEM rotation mean ± SE (deg) | ROM (deg) |',
                   '|---|---|---|---|']
         for c in result['dem_check']:
             lines.append(f"| {c['condition']} | {c['beds']} | {c['dem_mean']:.1f} ± "
-                         f"{c['dem_se']:.1f} | {c['rom']:.1f} |")
+                         f"{c['dem_se']:.1f} | {_deg({'rotation_deg': c['rom']})} |")
     lines += ['', 'The paper reports a plateau of low rotation for 60-80 deg/s with its '
               'intruder and says the threshold must be optimised for the specific intruder; '
               'it is a comparison here, nothing is fitted to it.']

@@ -11,8 +11,8 @@ thresholds 40 and 110 deg/s, the bladder at 180 deg). Every condition runs on th
 seeds, so differences between models are paired on beds.
 
 ``--rung`` runs the same trials with the numerics of one rung of the fidelity ladder
-(:data:`RUNGS`: scene changes that keep the beds, so rungs are paired on beds too): the
-default numerics, dt halved or doubled, the contact stiffness factor doubled or halved
+(``sgi_dem.ladder.RUNGS``: scene changes that keep the beds, so rungs are paired on beds
+too): the default numerics, dt halved or doubled, the contact stiffness factor doubled or halved
 (the time step follows the stiffness by the engine's rule).
 
 The output JSON (resumable: trials already in it are skipped) keeps each trial's summary
@@ -45,17 +45,6 @@ CONDITIONS = ('b1 off', 'b2 off', 'b3 off', 'b1 threshold 70', 'b2 threshold 70'
               'b2 threshold 70 bladder 180')
 HELD_OUT = ('b4 off', 'b2 threshold 40', 'b2 threshold 110', 'b2 threshold 70 bladder 180')
 
-# Numerical rungs: (what it changes, scene changes). The default time step is the engine's
-# rule, t_c / 25 = 2.10 us on these beds; a stiffness factor change moves it by the rule.
-RUNGS: dict[str, tuple[str, dict]] = {
-    'default': ('the default numerics', {}),
-    'dt_half': ('dt 1.05 us, half the rule', {'dt_s': 1.05e-6}),
-    'dt_double': ('dt 4.2 us, twice the rule', {'dt_s': 4.2e-6}),
-    'stiffness_double': ('contact stiffness factor 20 (default 10)',
-                         {'contact__stiffness_factor': 20.0}),
-    'stiffness_half': ('contact stiffness factor 5 (default 10)',
-                       {'contact__stiffness_factor': 5.0}),
-}
 
 
 _NAME = re.compile(r'^b(\d+) (off|on|threshold (\d+(?:\.\d+)?))(?: bladder (-?\d+(?:\.\d+)?))?$')
@@ -76,8 +65,9 @@ def parse_condition(name: str) -> tuple[int, str, float, float | None]:
 
 def condition_scene(name: str, rung: str = 'default'):
     """(scene, TrialCondition) of a named condition on the default scene, with the
-    numerics of ``rung`` (:data:`RUNGS`)."""
+    numerics of ``rung`` (:data:`sgi_dem.ladder.RUNGS`)."""
     from sgi_common.condition import TrialCondition
+    from sgi_dem.ladder import RUNGS
     from sgi_dem.scene import default_scene
 
     ballast, mode, omega_start, angle = parse_condition(name)
@@ -145,6 +135,8 @@ def main() -> int:
     p.add_argument('--jobs', type=int, default=1)
     p.add_argument('--conditions', nargs='+', default=list(CONDITIONS), metavar='NAME',
                    help='names like "b2 threshold 70 bladder 180" (default: the list above)')
+    from sgi_dem.ladder import RUNGS
+
     p.add_argument('--rung', choices=list(RUNGS), default='default')
     p.add_argument('--out', type=Path, default=DEFAULT_OUT)
     args = p.parse_args()

@@ -8,8 +8,9 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    # the ROM's fitted coefficients (python -m sgi_dem.rom fit), loaded by the ROM plant
-    package_data={package_name: ['rom/*.json']},
+    # the ROM coefficients (python -m sgi_dem.rom fit) and the ladder error table
+    # (bench/bench_ladder.py), read by the ROM plant and plant auto
+    package_data={package_name: ['rom/*.json', 'ladder_errors.json']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

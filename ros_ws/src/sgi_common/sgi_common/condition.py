@@ -61,6 +61,7 @@ class PlantKind(StrEnum):
 
     DEM = 'dem'            # the DEM scene (sgi_dem.trial.SimTrial)
     ROM = 'rom'            # the reduced-order model fitted to the DEM (sgi_dem.rom)
+    AUTO = 'auto'          # the cheapest rung within tolerance (sgi_dem.ladder)
     SCRIPTED = 'scripted'  # a scripted rotation profile (not physics; tests)
 
 

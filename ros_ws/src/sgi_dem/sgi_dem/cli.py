@@ -12,6 +12,9 @@
 - ``python -m sgi_dem.cli kinematic --protocols all --seeds 0 1 --jobs 2 --out
   docs/results/rom_fit_runs.json`` : the prescribed-motion protocols of sgi_dem.kinematic
   (one process per run, one numba thread each), every run in one JSON file.
+- ``python -m sgi_dem.cli choose_model --ballast 2 --mode threshold --omega-start-dps 70
+  --tolerance final_rotation_deg=5`` : the cheapest rung of the fidelity ladder whose
+  measured error is within the tolerances (sgi_dem.ladder), with the reasons.
 - ``python -m sgi_dem.cli compile_kernels`` : compile the engine's numba kernels into their
   on-disk cache (scripts/setup_env.sh runs it; about 1 s once the cache is warm).
 """
@@ -358,11 +361,53 @@ def compile_kernels_main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def choose_model_main(argv: list[str] | None = None) -> int:
+    """The cheapest rung of the fidelity ladder within the tolerances, and why (JSON)."""
+    parser = argparse.ArgumentParser(prog='python -m sgi_dem.cli choose_model',
+                                     description=choose_model_main.__doc__)
+    parser.add_argument('--ballast', type=int, default=2)
+    parser.add_argument('--mode', choices=['off', 'on', 'threshold'],
+                        help='the controller mode (default: judged on every measured mode)')
+    parser.add_argument('--omega-start-dps', type=float, default=None)
+    parser.add_argument('--bladder-angle-deg', type=float, default=225.0)
+    parser.add_argument('--side-wall', action='store_true')
+    parser.add_argument('--tolerance', action='append', metavar='METRIC=VALUE', default=[],
+                        help='final_rotation_deg, drift_cm, depth_cm or t0_s (repeatable; '
+                             'default final_rotation_deg=5)')
+    parser.add_argument('--table', help="error table (default: the package's, written by "
+                                        'bench/bench_ladder.py)')
+    args = parser.parse_args(argv)
+    from sgi_dem.ladder import LadderError, SceneKind, choose, load_error_table
+
+    tolerances = {}
+    for item in args.tolerance or ['final_rotation_deg=5']:
+        metric, sep, value = item.partition('=')
+        try:
+            tolerances[metric.strip()] = float(value)
+        except ValueError:
+            parser.error(f'--tolerance expects METRIC=NUMBER, got {item!r}')
+        if not sep:
+            parser.error(f'--tolerance expects METRIC=NUMBER, got {item!r}')
+    kind = SceneKind(ballast_units=args.ballast, mode=args.mode,
+                     omega_start_dps=args.omega_start_dps,
+                     bladder_angle_deg=args.bladder_angle_deg, side_wall=args.side_wall)
+    try:
+        choice = choose(tolerances, kind, load_error_table(args.table))
+    except LadderError as exc:
+        print(f'choose_model: {exc}', file=sys.stderr)
+        return 2
+    print(json.dumps({'rung': choice.rung, 'cpu_s_per_trial': choice.cpu_s,
+                      'worst_errors': choice.worst_errors, 'judged_on': choice.conditions,
+                      'reasons': choice.reasons}, indent=1))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {'prepare_bed': prepare_bed_main, 'trial': trial_main,
                 'campaign': campaign_main, 'table': table_main,
-                'compile_kernels': compile_kernels_main, 'kinematic': kinematic_main}
+                'compile_kernels': compile_kernels_main, 'kinematic': kinematic_main,
+                'choose_model': choose_model_main}
     try:
         from sgi_dem.calibration import calibrate_main
 

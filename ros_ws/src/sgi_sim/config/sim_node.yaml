@@ -45,6 +45,11 @@
     dem.side_wall: none
     dem.threads: 1
     dem.side_wall_gap_m: 0.01
+    dem.rung: default
+    auto.tolerance_rotation_deg: 5.0
+    auto.tolerance_drift_m: 0.0
+    auto.tolerance_depth_m: 0.0
+    auto.error_table_file: ''
     rom.coefficients_file: ''
     http.token_file: ''
     diagnostics_period_s: 1.0

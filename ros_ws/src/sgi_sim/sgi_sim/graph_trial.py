@@ -42,6 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--placement', choices=[q.value for q in Placement],
                    default=Placement.OFFBOARD.value)
     p.add_argument('--plant', choices=[k.value for k in PlantKind], default=PlantKind.DEM.value)
+    p.add_argument('--rung', default='default',
+                   help='numerics of the DEM plant (sim_node dem.rung: a rung of the fidelity '
+                        'ladder, sgi_dem.ladder.RUNGS)')
+    p.add_argument('--tolerance-rotation-deg', type=float, default=5.0,
+                   help='--plant auto: largest accepted error of the final rotation, deg')
+    p.add_argument('--error-table', default='',
+                   help="--plant auto: the ladder's error table (default: the package's)")
     p.add_argument('--bed-seed', type=int, default=0, help='prepared bed (cached) seed')
     p.add_argument('--scene-file', default='', help='scene YAML (default scene if empty)')
     p.add_argument('--side-wall', choices=WALL_SIDES, default=None,
@@ -125,7 +132,9 @@ def sim_node_params(ns: argparse.Namespace) -> dict:
         'dem.side_wall': ns.side_wall or SideWall.NONE.value,
         'dem.side_wall_gap_m': ns.side_wall_gap_m,
         'physics_duration_s': ns.physics_duration_s, 'seed': ns.seed,
-        'dem.threads': ns.threads,
+        'dem.threads': ns.threads, 'dem.rung': ns.rung,
+        'auto.tolerance_rotation_deg': ns.tolerance_rotation_deg,
+        'auto.error_table_file': ns.error_table,
         # No sample before the controller's ack publisher is seen: otherwise a sim that
         # has not discovered it yet free-runs, and a loaded controller misses the crossing.
         'lockstep_wait_for_acker': True}

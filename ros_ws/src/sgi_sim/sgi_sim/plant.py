@@ -177,19 +177,23 @@ class DemPlant:
     @classmethod
     def from_settings(cls, ballast: int, bed_seed: int, scene_file: str = '',
                       log=None, side_wall: SideWall | str | None = None,
-                      side_wall_gap_m: float = 0.01, threads: int = 1) -> DemPlant:
+                      side_wall_gap_m: float = 0.01, threads: int = 1,
+                      scene_changes: dict | None = None) -> DemPlant:
         """Build the SimTrial (bed from the cache, or prepared and cached now: slow once).
 
         ``side_wall`` none/None (periodic region, released at its centre) or left/right: a
         walled region (its own bed), the intruder released ``side_wall_gap_m`` (m, rim to
         wall) from that wall, the bladder on the side away from it
         (:func:`sgi_dem.trial.scene_for`). ``threads``: the engine's numba threads (results
-        are bit-identical for any count).
+        are bit-identical for any count). ``scene_changes``: SceneConfig.with_changes keywords
+        (a rung of the fidelity ladder, :data:`sgi_dem.ladder.RUNGS`; none changes the bed).
         """
         from sgi_dem.scene import SceneConfig, default_scene
         from sgi_dem.trial import SimTrial
 
         scene = SceneConfig.from_yaml(scene_file) if scene_file else default_scene()
+        if scene_changes:
+            scene = scene.with_changes(**scene_changes)
         try:
             # The controller is the ROS graph's: the plant itself runs passive (mode off).
             condition = TrialCondition(ballast_units=int(ballast), mode=Mode.OFF,

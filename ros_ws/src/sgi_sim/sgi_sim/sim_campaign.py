@@ -69,6 +69,8 @@ from sgi_release.campaign import MAX_INVALID_RERUNS
 import yaml
 
 PLANTS = tuple(k.value for k in PlantKind)
+# plants that run on prepared beds (auto may choose a DEM rung: its beds are poured first)
+BED_PLANTS = (PlantKind.DEM.value, PlantKind.AUTO.value)
 _SIM_KEYS = {'plant', 'bed_seeds', 'physics_duration_s', 'scene_file', 'trial_timeout_s',
              'side_wall', 'side_wall_gap_m'}
 TRIAL_CONFIG_FILE = 'trial_config.yaml'
@@ -91,7 +93,7 @@ class SimCampaignError(SgiSimError):
 class SimSettings:
     """The ``sim:`` block: how each trial is simulated."""
 
-    plant: str = 'dem'                 # dem (prepared bed) | scripted (no physics, tests)
+    plant: str = 'dem'                 # dem (prepared bed) | rom | auto | scripted (tests)
     bed_seeds: tuple[int, ...] = ()    # repetition r -> bed_seeds[r - 1]; () -> 0..reps-1
     physics_duration_s: float = 0.8    # sim s of physics after the release, then at rest
     scene_file: str = ''               # scene YAML ('' -> the default scene), absolute
@@ -233,7 +235,7 @@ class BedJob:
 
 def bed_jobs(campaign: SimCampaign, pending: list) -> list[BedJob]:
     """The beds ``pending`` needs, those already cached marked ready (no process for them)."""
-    if campaign.sim.plant != 'dem':
+    if campaign.sim.plant not in BED_PLANTS:
         return []
     from sgi_dem.bed import bed_cache_path
 
@@ -251,7 +253,7 @@ def bed_jobs(campaign: SimCampaign, pending: list) -> list[BedJob]:
 
 def trial_bed_key(campaign: SimCampaign, trial) -> tuple[int, bool] | None:
     """The (seed, walls) of the bed a trial runs on; None for a plant without beds."""
-    if campaign.sim.plant != 'dem':
+    if campaign.sim.plant not in BED_PLANTS:
         return None
     return (campaign.bed_seed(trial.repetition), trial.condition.side_wall.present)
 

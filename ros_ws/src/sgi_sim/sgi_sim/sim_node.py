@@ -30,6 +30,7 @@ from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import QosKind, QuietEvents, profile, topic_profile
 from sgi_common.ros.worker_inbox import WorkerInbox
+from sgi_dem.ladder import RUNGS
 from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
 
@@ -229,12 +230,16 @@ class SimNode(QuietEvents, Node):
     # ---- construction --------------------------------------------------------------------
     def _make_plant(self):
         p = self._params
-        if p['plant'] == 'scripted':
+        plant, rung = p['plant'], p['dem.rung']
+        if plant == 'auto':
+            choice = self._choose_rung()
+            plant, rung = ('rom', 'default') if choice.is_rom else ('dem', choice.rung)
+        if plant == 'scripted':
             if p['dem.side_wall'] != 'none':
                 raise SimConfigError('dem.side_wall', p['dem.side_wall'],
                                      'needs plant dem (the scripted stand-in has no walls)')
             return ScriptedPlant()
-        if p['plant'] == 'rom':
+        if plant == 'rom':
             if p['dem.side_wall'] != 'none':
                 raise SimConfigError('dem.side_wall', p['dem.side_wall'],
                                      'needs plant dem (the ROM models no side walls)')
@@ -246,14 +251,41 @@ class SimNode(QuietEvents, Node):
         side_wall = side_wall_of(p['dem.side_wall'])
         wall_text = '' if side_wall is None else (
             f', {side_wall} side wall {p["dem.side_wall_gap_m"]} m from the rim (walled bed)')
+        rung_text = '' if rung == 'default' else f', numerics {rung} ({RUNGS[rung][0]})'
         self.get_logger().info(
-            f'DEM plant: ballast {p["dem.ballast"]}, bed seed {p["dem.bed_seed"]}{wall_text} '
-            '(a bed not in the cache is prepared now: minutes)')
+            f'DEM plant: ballast {p["dem.ballast"]}, bed seed {p["dem.bed_seed"]}{wall_text}'
+            f'{rung_text} (a bed not in the cache is prepared now: minutes)')
         self._dem = DemPlant.from_settings(p['dem.ballast'], p['dem.bed_seed'],
                                            p['dem.scene_file'], side_wall=side_wall,
                                            side_wall_gap_m=p['dem.side_wall_gap_m'],
-                                           threads=p['dem.threads'])
+                                           threads=p['dem.threads'],
+                                           scene_changes=RUNGS[rung][1])
         return self._dem
+
+    def _choose_rung(self):
+        """plant auto: the ladder's choice for this scene (the controller's mode is not
+        sim_node's to know, so every measured mode counts), logged with its reasons."""
+        from sgi_dem.ladder import LadderError, SceneKind, choose, load_error_table
+        from sgi_dem.scene import SceneConfig, default_scene
+
+        p = self._params
+        tolerances = {metric: value for metric, value in (
+            ('final_rotation_deg', p['auto.tolerance_rotation_deg']),
+            ('drift_cm', 100.0 * p['auto.tolerance_drift_m']),
+            ('depth_cm', 100.0 * p['auto.tolerance_depth_m'])) if value > 0.0}
+        scene = SceneConfig.from_yaml(p['dem.scene_file']) if p['dem.scene_file'] \
+            else default_scene()
+        kind = SceneKind(ballast_units=p['dem.ballast'],
+                         bladder_angle_deg=scene.bladder.angle_deg,
+                         side_wall=p['dem.side_wall'] != 'none')
+        try:
+            choice = choose(tolerances, kind,
+                            load_error_table(p['auto.error_table_file'] or None))
+        except LadderError as exc:
+            raise SimConfigError('plant', 'auto', f'no rung chosen: {exc}') from exc
+        for line in choice.reasons:
+            self.get_logger().info(f'plant auto: {line}')
+        return choice
 
     def _make_interlocks(self):
         from sgi_release.interlocks import InterlockConfig, ReleaseInterlocks

@@ -13,6 +13,7 @@ from __future__ import annotations
 from sgi_common.condition import PlantKind, SideWall
 from sgi_common.params import ParamSpec, ParamValueError, by_name, check
 from sgi_common.side_wall import GAP_MAX_M
+from sgi_dem.ladder import RUNGS
 
 from sgi_sim.sim_errors import SimConfigError
 
@@ -34,7 +35,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               '(the device emulators) so the real bridge and release nodes run',
               choices=INTERFACES, read_only=True),
     ParamSpec('plant', 'dem', 'dem: the DEM scene (sgi_dem.trial.SimTrial); rom: the '
-              'reduced-order model fitted to the DEM (sgi_dem.rom; no side walls); scripted: '
+              'reduced-order model fitted to the DEM (sgi_dem.rom; no side walls); auto: the '
+              'cheapest rung of the fidelity ladder whose measured error is within the '
+              'auto.tolerance_* values (sgi_dem.ladder; logs its choice and why); scripted: '
               "the bridge's ScriptedRotation(reactive) stand-in (not physics)",
               choices=PLANTS, read_only=True),
     ParamSpec('time_mode', 'lockstep', 'lockstep: the next sample waits for the ack of the '
@@ -112,6 +115,18 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               min_value=0, max_value=SEED_MAX, read_only=True),
     ParamSpec('dem.scene_file', '', 'scene YAML (empty: config/scene_default.yaml; DEM and '
               'ROM plants)', read_only=True),
+    ParamSpec('dem.rung', 'default', 'numerics of the DEM plant, a rung of the fidelity '
+              'ladder (sgi_dem.ladder.RUNGS; docs/BENCHMARKS.md, section ladder, gives each '
+              "one's cost and error)", choices=tuple(RUNGS), read_only=True),
+    ParamSpec('auto.tolerance_rotation_deg', 5.0, 'plant auto: largest accepted error of the '
+              'final rotation against the reference DEM, deg (0: not constrained)', 'deg', 0.0,
+              360.0, read_only=True),
+    ParamSpec('auto.tolerance_drift_m', 0.0, 'plant auto: largest accepted error of the '
+              'drift, m (0: not constrained)', 'm', 0.0, 1.0, read_only=True),
+    ParamSpec('auto.tolerance_depth_m', 0.0, 'plant auto: largest accepted error of the '
+              'depth, m (0: not constrained)', 'm', 0.0, 1.0, read_only=True),
+    ParamSpec('auto.error_table_file', '', "plant auto: the ladder's error table JSON "
+              "(empty: the package's, written by bench/bench_ladder.py)", read_only=True),
     ParamSpec('rom.coefficients_file', '', 'ROM plant: the fitted coefficients JSON (empty: '
               "the package's, written by python -m sgi_dem.rom fit)", read_only=True),
     ParamSpec('dem.side_wall', 'none', 'none: periodic region, intruder at its centre; '
