@@ -43,7 +43,7 @@ def test_the_cheapest_rung_within_every_tolerance_is_chosen_and_says_why():
     choice = choose({'final_rotation_deg': 5.0}, SceneKind(2, 'off'), table)
     assert choice.rung == 'dt_double'
     assert choice.worst_errors['final_rotation_deg'] == pytest.approx(3.0)
-    assert choice.conditions == ('b1 off', 'b2 off')
+    assert choice.conditions == ('b2 off',)
     assert 'dt_double' in choice.reasons[0] and '3 deg <= 5' in choice.reasons[0]
     assert any(r.startswith('rom: final_rotation_deg error up to 9') for r in choice.reasons)
     assert choice.scene_changes() == RUNGS['dt_double'][1]
@@ -65,7 +65,8 @@ def test_every_metric_named_must_be_met():
 
 def test_a_mode_the_plant_does_not_know_is_judged_by_every_condition():
     choice = choose({'final_rotation_deg': 7.0}, SceneKind(2), _table())
-    assert choice.rung == 'dt_double' and len(choice.conditions) == 4
+    assert choice.rung == 'dt_double'
+    assert choice.conditions == ('b2 off', 'b2 threshold 110', 'b2 threshold 40')
 
 
 def test_scenes_outside_what_was_measured_are_refused_with_the_reason():
@@ -74,6 +75,7 @@ def test_scenes_outside_what_was_measured_are_refused_with_the_reason():
              (SceneKind(3, 'off'), 'ballast_units'),
              (SceneKind(2, 'threshold', 150.0), 'omega_start_dps'),
              (SceneKind(2, 'on'), 'mode'),
+             (SceneKind(1, 'threshold', 70.0), 'mode'),
              (SceneKind(2, 'off', bladder_angle_deg=180.0), 'bladder_angle_deg')]
     for kind, field in cases:
         with pytest.raises(LadderError) as info:

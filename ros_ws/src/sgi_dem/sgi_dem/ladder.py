@@ -139,12 +139,17 @@ def matching_conditions(table: dict[str, Any], kind: SceneKind) -> list[str]:
             raise LadderError('omega_start_dps', kind.omega_start_dps,
                               f'thresholds from {min(thresholds):g} to {max(thresholds):g} '
                               'deg/s were measured')
-    # Judged by every measured condition of the same mode (all modes when it is not known),
-    # at the same bladder angle: the worst case over ballasts, since the error of a rung
-    # was not seen to follow the ballast in a way a table this small can pin down.
-    return sorted(name for name, c in measured.items()
-                  if (kind.mode is None or c['mode'] == kind.mode)
-                  and math.isclose(c['bladder_angle_deg'], kind.bladder_angle_deg))
+    # Judged by every measured condition of the same ballast, mode (all modes when it is
+    # not known) and bladder angle: the worst case over those thresholds.
+    names = sorted(name for name, c in measured.items()
+                   if c['ballast_units'] == kind.ballast_units
+                   and (kind.mode is None or c['mode'] == kind.mode)
+                   and math.isclose(c['bladder_angle_deg'], kind.bladder_angle_deg))
+    if not names:
+        raise LadderError('mode', kind.mode, f'no condition of this mode was measured with '
+                          f'ballast {kind.ballast_units} at bladder angle '
+                          f'{kind.bladder_angle_deg:g} deg')
+    return names
 
 
 def choose(tolerances: dict[str, float], kind: SceneKind,
