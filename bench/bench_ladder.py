@@ -1,6 +1,12 @@
 """The fidelity ladder: every rung's cost per trial against its error relative to the reference.
 
-    python bench/bench_ladder.py [--no-write]
+    python bench/bench_ladder.py [--run] [--jobs 2] [--no-write]
+
+``--run`` first runs what the table needs and is not yet in the reference file (resumable:
+only missing trials run): the ladder's conditions (dem_reference_trials.CONDITIONS: the
+paper's ballast sweep and the held-out ones) with every cheaper rung, the refining
+rungs on ``REFINING_CONDITIONS``, then ``bench/bench_rom.py``; so re-measuring the ladder
+after a change of the engine or the ROM is this one command.
 
 Reads the trials of ``bench/dem_reference_trials.py`` (docs/results/dem_reference_trials.json;
 every rung there ran on the same beds as the default numerics, so its errors are paired on
@@ -41,6 +47,28 @@ METRICS = (('final_rotation_deg', 'deg', 1.0, 'final_rotation_deg'),
            ('drift_cm', 'cm', 100.0, 'drift_m'),
            ('depth_cm', 'cm', 100.0, 'z_max_m'),
            ('t0_s', 's', 1.0, 't0_s'))
+
+
+CHEAPER_RUNGS = ('dt_double', 'stiffness_half')
+REFINING_CONDITIONS = ('b2 off', 'b2 threshold 70')
+
+
+def run_missing(jobs: int, reference_path: Path) -> None:
+    """Run the reference trials of every rung (missing ones only), then bench_rom."""
+    import subprocess
+
+    from sgi_dem.ladder import REFINING
+
+    tool = [sys.executable, str(TOP / 'bench' / 'dem_reference_trials.py'), '--jobs', str(jobs),
+            '--out', str(reference_path)]
+    steps = [tool, *([*tool, '--rung', rung] for rung in CHEAPER_RUNGS),
+             *([*tool, '--rung', rung, '--conditions', *REFINING_CONDITIONS]
+               for rung in REFINING),
+             [sys.executable, str(TOP / 'bench' / 'bench_rom.py'), '--reference',
+              str(reference_path)]]
+    for argv in steps:
+        print('+', ' '.join(argv[1:]), flush=True)
+        subprocess.run(argv, check=True)
 
 
 def _stats(values: list[float]) -> dict:
@@ -189,7 +217,12 @@ def _markdown(table: dict, spread: dict, reference: dict) -> str:
              f" ({reference.get('updated', '?')}, {reference.get('machine', '?')}). Errors "
              'are rung minus default numerics, mean ± SE over the same beds (the ROM: ROM '
              'minus the default ensemble mean, ± the ensemble SE). CPU s per 0.7 s trial, one '
-             'thread per trial, two trials at a time on two cores.', '',
+             'thread per trial, two trials at a time on two cores. Any change of the numerics '
+             'decorrelates a chaotic trajectory, so on one bed a rung differs from the '
+             'reference by about the bed-to-bed spread; the mean over beds converges to the '
+             'change of the ensemble mean only as 1/sqrt(beds). With 3 beds the errors below '
+             'are dominated by that sampling (compare each SE): they bound what a rung '
+             'changes, they do not resolve it.', '',
              '| rung | what | conditions | mean abs rotation error (deg) | max | mean abs '
              'drift error (cm) | mean abs depth error (cm) | mean theta(t) RMS (deg) | CPU s '
              'per trial | cost / default |', '|---|---|---|---|---|---|---|---|---|---|']
@@ -232,11 +265,17 @@ def _markdown(table: dict, spread: dict, reference: dict) -> str:
 
 
 def build(reference: dict, rom: dict | None) -> dict:
+    """The table, on the ladder's conditions only (the file may hold more default trials,
+    e.g. the threshold map's checks, which the cheaper rungs did not run)."""
+    from dem_reference_trials import CONDITIONS
     from sgi_dem.ladder import REFERENCE
 
+    reference = {**reference, 'trials': [t for t in reference['trials']
+                                         if t['condition'] in CONDITIONS]}
     rungs = paired_errors(reference)
     if rom is not None:
-        rungs['rom'] = rom_errors(rom)
+        rungs['rom'] = rom_errors({**rom, 'rows': [r for r in rom['rows']
+                                                   if r['condition'] in CONDITIONS]})
     # the reference against itself: no error by definition (its own is the refining
     # rungs'), its cost the default trials'
     spread = bed_spread(reference)
@@ -257,14 +296,20 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--reference', type=Path, default=RESULTS / 'dem_reference_trials.json')
     p.add_argument('--rom', type=Path, default=RESULTS / 'rom_vs_dem.json')
+    p.add_argument('--run', action='store_true', help='run the missing trials first')
+    p.add_argument('--jobs', type=int, default=2)
     p.add_argument('--no-write', action='store_true')
     args = p.parse_args()
     from _report import update_section
 
+    if args.run:
+        run_missing(args.jobs, args.reference)
+
     reference = json.loads(args.reference.read_text())
     rom = json.loads(args.rom.read_text()) if args.rom.exists() else None
     table = build(reference, rom)
-    spread = bed_spread(reference)
+    spread = {name: value for name, value in bed_spread(reference).items()
+              if name in table['rungs']['default']['conditions']}
     table['bed_spread'] = spread
     text = _markdown(table, spread, reference)
     print(text)
