@@ -132,27 +132,77 @@ def trial_main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', help='write the series + summary to this .npz')
     parser.add_argument('--threads', type=int, default=None,
                         help='numba threads (default 1; 2 is faster only on idle cores)')
+    parser.add_argument('--model', choices=['dem', 'rom', 'auto'], default='dem',
+                        help='dem (default), rom (sgi_dem.rom), or auto: the cheapest rung '
+                             'of the fidelity ladder within --tolerance (docs/LADDER.md)')
+    parser.add_argument('--rung', default='default',
+                        help='the DEM numerics, a rung of sgi_dem.ladder.RUNGS')
+    _add_tolerance_arg(parser)
     args = parser.parse_args(argv)
     from sgi_common.control.trial_controller import threshold_controller
 
     from sgi_dem.engine import EngineError
+    from sgi_dem.ladder import RUNGS, SceneKind, choose
     from sgi_dem.trial import run_trial, save_result
 
+    if args.rung not in RUNGS:
+        parser.error(f'--rung {args.rung!r}: one of {", ".join(RUNGS)}')
     try:
         scene = scene_from_args(args)
         cond = TrialCondition(ballast_units=args.ballast, mode=args.mode,
                               omega_start_dps=args.omega_start_dps, side_wall=args.side_wall)
-        result = run_trial(scene, cond, args.seed, threshold_controller,
-                           duration_s=args.duration,
-                           log=lambda m: print(m, file=sys.stderr, flush=True),
-                           threads=args.threads)
+        model, rung, reasons = args.model, args.rung, []
+        if model == 'auto':
+            choice = choose(_tolerances(parser, args.tolerance), SceneKind(
+                ballast_units=args.ballast, mode=args.mode,
+                omega_start_dps=args.omega_start_dps if args.mode == 'threshold' else None,
+                bladder_angle_deg=scene.bladder.angle_deg,
+                side_wall=cond.side_wall.present))
+            model, rung = ('rom', 'default') if choice.is_rom else ('dem', choice.rung)
+            reasons = list(choice.reasons)
+            for line in reasons:
+                print(f'model auto: {line}', file=sys.stderr, flush=True)
+        if model == 'rom':
+            from sgi_dem.rom.model import RomModel, load_coefficients
+            from sgi_dem.rom.trial import run_rom_trial
+
+            coefficients, _ = load_coefficients()
+            result = run_rom_trial(RomModel(scene, args.ballast, coefficients), cond,
+                                   threshold_controller, duration_s=args.duration)
+        else:
+            if RUNGS[rung][1]:
+                scene = scene.with_changes(**RUNGS[rung][1])
+            result = run_trial(scene, cond, args.seed, threshold_controller,
+                               duration_s=args.duration,
+                               log=lambda m: print(m, file=sys.stderr, flush=True),
+                               threads=args.threads)
         if args.out:
             save_result(result, args.out)
-        print(json.dumps(result.summary()), flush=True)
-    except (SgiSimError, EngineError, ConditionError) as exc:
+        print(json.dumps({**result.summary(), 'model': model, 'rung': rung,
+                          **({'model_reasons': reasons} if reasons else {})}), flush=True)
+    except (SgiSimError, EngineError, ConditionError) as exc:  # LadderError is an SgiSimError
         print(f'trial: {exc}', file=sys.stderr)
         return 2
     return 0
+
+
+def _add_tolerance_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--tolerance', action='append', metavar='METRIC=VALUE', default=[],
+                        help='final_rotation_deg, drift_cm, depth_cm or t0_s (repeatable; '
+                             'default final_rotation_deg=5)')
+
+
+def _tolerances(parser: argparse.ArgumentParser, items: list[str]) -> dict[str, float]:
+    tolerances = {}
+    for item in items or ['final_rotation_deg=5']:
+        metric, sep, value = item.partition('=')
+        try:
+            if not sep:
+                raise ValueError(item)
+            tolerances[metric.strip()] = float(value)
+        except ValueError:
+            parser.error(f'--tolerance expects METRIC=NUMBER, got {item!r}')
+    return tolerances
 
 
 def campaign_main(argv: list[str] | None = None) -> int:
@@ -371,23 +421,13 @@ def choose_model_main(argv: list[str] | None = None) -> int:
     parser.add_argument('--omega-start-dps', type=float, default=None)
     parser.add_argument('--bladder-angle-deg', type=float, default=225.0)
     parser.add_argument('--side-wall', action='store_true')
-    parser.add_argument('--tolerance', action='append', metavar='METRIC=VALUE', default=[],
-                        help='final_rotation_deg, drift_cm, depth_cm or t0_s (repeatable; '
-                             'default final_rotation_deg=5)')
+    _add_tolerance_arg(parser)
     parser.add_argument('--table', help="error table (default: the package's, written by "
                                         'bench/bench_ladder.py)')
     args = parser.parse_args(argv)
     from sgi_dem.ladder import LadderError, SceneKind, choose, load_error_table
 
-    tolerances = {}
-    for item in args.tolerance or ['final_rotation_deg=5']:
-        metric, sep, value = item.partition('=')
-        try:
-            tolerances[metric.strip()] = float(value)
-        except ValueError:
-            parser.error(f'--tolerance expects METRIC=NUMBER, got {item!r}')
-        if not sep:
-            parser.error(f'--tolerance expects METRIC=NUMBER, got {item!r}')
+    tolerances = _tolerances(parser, args.tolerance)
     kind = SceneKind(ballast_units=args.ballast, mode=args.mode,
                      omega_start_dps=args.omega_start_dps,
                      bladder_angle_deg=args.bladder_angle_deg, side_wall=args.side_wall)
