@@ -49,6 +49,9 @@ class LadderError(SgiSimError, ValueError):
         self.reason = reason
         super().__init__(f'{field} = {value!r}: {reason}')
 
+    def __reduce__(self):  # rebuilt from its fields, not from the formatted message
+        return (type(self), (self.field, self.value, self.reason))
+
 
 @dataclass(frozen=True)
 class SceneKind:
@@ -217,8 +220,8 @@ def _worst(entry: dict[str, Any], metric: str, names: list[str]) -> float | None
     values = []
     for name in names:
         cond = entry['conditions'][name]
-        if cond.get('outside_rom'):
-            return math.inf
+        if cond.get('outside_rom') or cond.get('failed'):
+            return math.inf  # it could not run the condition (the floor, a guard)
         if metric not in cond:
             if metric == 't0_s':
                 continue  # passive conditions have no t0
@@ -228,5 +231,5 @@ def _worst(entry: dict[str, Any], metric: str, names: list[str]) -> float | None
 
 
 def _text(value: float | None) -> str:
-    return 'n/a' if value is None else ('inf (outside its range)' if math.isinf(value)
+    return 'n/a' if value is None else ('inf (it could not run a condition)' if math.isinf(value)
                                         else f'{value:.3g}')

@@ -32,11 +32,23 @@ class GuardError(EngineError):
             if position is not None:
                 where += f' at ({position[0]:.6g}, {position[1]:.6g}) m'
         super().__init__(f'{message}{where} at step {step} (t = {time_s:.6g} s)')
+        self._message = message
         self.step = step
         self.time_s = time_s
         self.grain = grain
         self.position = position
         self.value = value
+
+    def __reduce__(self):
+        # keyword-only fields: the default pickling (cls(*args)) cannot rebuild it, and a
+        # trial in a worker process that trips a guard must reach its parent as itself
+        return (_rebuild_guard_error, (type(self), self._message, {
+            'step': self.step, 'time_s': self.time_s, 'grain': self.grain,
+            'position': self.position, 'value': self.value}))
+
+
+def _rebuild_guard_error(cls: type[GuardError], message: str, fields: dict) -> GuardError:
+    return cls(message, **fields)
 
 
 class OverlapGuardError(GuardError):

@@ -43,7 +43,11 @@ class RomConfigError(RomError, ValueError):
     def __init__(self, field: str, value: object, reason: str) -> None:
         self.field = field
         self.value = value
+        self.reason = reason
         super().__init__(f'{field} = {value!r}: {reason}')
+
+    def __reduce__(self):  # rebuilt from its fields, not from the formatted message
+        return (type(self), (self.field, self.value, self.reason))
 
 
 class RomStepError(RomError):
@@ -55,6 +59,9 @@ class RomStepError(RomError):
         self.state = state.copy()
         super().__init__(f'ROM step failed after {steps_done} steps: '
                          f'{L.STATUS_TEXT.get(status, status)} at t = {state[L.S_T]:.6f} s')
+
+    def __reduce__(self):
+        return (type(self), (self.status, self.steps_done, self.state))
 
 
 class RomRangeError(RomError):
