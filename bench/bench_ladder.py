@@ -102,8 +102,18 @@ def paired_errors(reference: dict) -> dict:
             continue
         conditions: dict = {}
         for name in sorted({t['condition'] for t in mine}):
-            pairs = [(t, default[(name, t['seed'])]) for t in mine if t['condition'] == name]
+            failed = [t['failed'] for t in mine if t['condition'] == name and t.get('failed')]
+            pairs = [(t, default[(name, t['seed'])]) for t in mine
+                     if t['condition'] == name and not t.get('failed')]
             entry: dict = {'beds': len(pairs)}
+            if failed:  # the rung could not run this condition on every bed
+                entry['failed'] = failed
+            if not pairs:
+                entry['cpu_s'] = statistics.fmean(t['cpu_s'] for t in mine
+                                                  if t['condition'] == name)
+                entry['cpu_ratio'] = None
+                conditions[name] = entry
+                continue
             for metric, _unit, scale, key in METRICS:
                 diffs = [scale * (a[key] - b[key]) for a, b in pairs
                          if a[key] is not None and b[key] is not None]
@@ -158,7 +168,8 @@ def summarize(rung: dict) -> dict:
     count as failures), CPU s per trial."""
     conds = rung['conditions'].values()
     summary: dict = {'conditions': len(rung['conditions']),
-                     'outside_range': sum(1 for c in conds if c.get('outside_rom'))}
+                     'outside_range': sum(1 for c in conds if c.get('outside_rom')),
+                     'failed_conditions': sum(1 for c in conds if c.get('failed'))}
     for metric, *_ in METRICS + (('theta_rms_deg',),):
         errors = [abs(c[metric]['mean']) for c in conds if metric in c]
         summary[metric] = None if not errors else {
@@ -209,7 +220,8 @@ def _markdown(table: dict, spread: dict, reference: dict) -> str:
     def cell(c: dict, metric: str, digits: int) -> str:
         m = c.get(metric)
         if m is None:
-            return 'floor' if c.get('outside_rom') else 'n/a'
+            return 'floor' if c.get('outside_rom') else (
+                'guard tripped' if c.get('failed') else 'n/a')
         se = '' if m['se'] is None else f" ± {m['se']:.{digits}f}"
         return f"{m['mean']:+.{digits}f}{se}"
 
@@ -233,7 +245,9 @@ def _markdown(table: dict, spread: dict, reference: dict) -> str:
     for rung, entry in table['rungs'].items():
         s = entry['summary']
         ratio = 'n/a' if s['cpu_ratio'] is None else f"{s['cpu_ratio']:.3g}"
-        lines.append(f"| {rung} | {entry['description']} | {s['conditions']} | "
+        failed = s['failed_conditions'] + s['outside_range']
+        count = f"{s['conditions']}" + (f' ({failed} not run through)' if failed else '')
+        lines.append(f"| {rung} | {entry['description']} | {count} | "
                      f"{fmt(s['final_rotation_deg'], 'mean_abs', 2)} | "
                      f"{fmt(s['final_rotation_deg'], 'max_abs', 2)} | "
                      f"{fmt(s['drift_cm'], 'mean_abs', 3)} | {fmt(s['depth_cm'], 'mean_abs', 3)}"
@@ -248,6 +262,8 @@ def _markdown(table: dict, spread: dict, reference: dict) -> str:
             continue  # zero by definition
         for name, c in entry['conditions'].items():
             sd = spread.get(name, {}).get('final_rotation_deg')
+            if c.get('failed'):
+                name = f"{name} ({len(c['failed'])} bed(s): {c['failed'][0].split(':')[0]})"
             lines.append(f"| {rung} | {name} | {c['beds']} | {cell(c, 'final_rotation_deg', 1)}"
                          f" | {cell(c, 'drift_cm', 2)} | {cell(c, 'depth_cm', 2)} | "
                          f"{cell(c, 't0_s', 3)} | {cell(c, 'theta_rms_deg', 1)} | "

@@ -15,7 +15,8 @@ seeds, so differences between models are paired on beds.
 too): the default numerics, dt halved or doubled, the contact stiffness factor doubled or halved
 (the time step follows the stiffness by the engine's rule).
 
-The output JSON (resumable: trials already in it are skipped) keeps each trial's summary
+A trial that trips an engine guard is kept as failed (``failed``: the error), its figures
+None. The output JSON (resumable: trials already in it are skipped) keeps each trial's summary
 (rotation deg CCW, drift m, depth m, t0 s, CPU s) and its trajectory sampled every 10 ms
 (t s since release, x m, y m of the disk centre, theta rad), with the engine version, the
 machine, the date and the command line.
@@ -85,6 +86,7 @@ def _trial(job: tuple[str, int, float, str]) -> dict:
     import numpy as np
     from sgi_common.control.trial_controller import threshold_controller
     from sgi_dem.bed import get_bed
+    from sgi_dem.engine import GuardError
     from sgi_dem.scene import default_scene
     from sgi_dem.trial import run_trial
 
@@ -92,8 +94,16 @@ def _trial(job: tuple[str, int, float, str]) -> dict:
     # neither the bladder angle nor a rung's dt or stiffness factor changes the bed
     bed = get_bed(default_scene(), seed)
     cpu0 = time.process_time()
-    result = run_trial(scene, condition, seed, threshold_controller, duration_s=duration_s,
-                       bed=bed, threads=1)
+    try:
+        result = run_trial(scene, condition, seed, threshold_controller, duration_s=duration_s,
+                           bed=bed, threads=1)
+    except GuardError as exc:
+        # A rung whose numerics trip a guard has failed on this bed: a result, kept as one
+        # (and not run again on resume), not a crash of the whole ensemble.
+        return {'condition': name, 'seed': seed, 'rung': rung,
+                'cpu_s': time.process_time() - cpu0, 'failed': f'{type(exc).__name__}: {exc}',
+                'final_rotation_deg': None, 'drift_m': None, 'z_max_m': None, 't0_s': None,
+                'dt_s': None, 'duration_s': duration_s, 'series': None}
     cpu_s = time.process_time() - cpu0
     s = result.series
     every = max(1, int(round(SERIES_EVERY_S / float(np.median(np.diff(s['t']))))))
@@ -175,6 +185,10 @@ def main() -> int:
             data['trials'].append(row)
             data['updated'] = dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')
             args.out.write_text(json.dumps(data, indent=0))
+            if row.get('failed'):
+                print(f"{row['rung']}: {row['condition']} seed {row['seed']}: FAILED "
+                      f"({row['failed']})", flush=True)
+                continue
             print(f"{row['rung']}: {row['condition']} seed {row['seed']}: rot "
                   f"{row['final_rotation_deg']:.1f} deg, drift {100 * row['drift_m']:.2f} cm, "
                   f"depth "

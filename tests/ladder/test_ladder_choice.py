@@ -97,5 +97,10 @@ def test_bad_tolerances_and_a_rom_that_left_its_range_count_as_misses():
     rom['conditions']['b2 off']['outside_rom'] = 'the disk reached the floor'
     choice = choose({'final_rotation_deg': 5.0}, SceneKind(2, 'off'), _table(rom=rom))
     assert choice.rung == 'dt_double'
-    assert any(r.startswith('rom:') and 'outside its range' in r for r in choice.reasons)
+    assert any(r.startswith('rom:') and 'could not run' in r for r in choice.reasons)
+    dt_double = _table()['rungs']['dt_double']
+    dt_double['conditions']['b2 off']['failed'] = ['OverlapGuardError: overlap ...']
+    choice = choose({'final_rotation_deg': 5.0}, SceneKind(2, 'off'),
+                    _table(rom=rom, dt_double=dt_double))
+    assert choice.rung == REFERENCE  # a rung that tripped a guard there does not qualify
 
