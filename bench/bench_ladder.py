@@ -49,7 +49,7 @@ METRICS = (('final_rotation_deg', 'deg', 1.0, 'final_rotation_deg'),
            ('t0_s', 's', 1.0, 't0_s'))
 
 
-CHEAPER_RUNGS = ('dt_double', 'stiffness_half')
+CHEAPER_RUNGS = ('dt_double', 'stiffness_half', 'stop_at_rest')
 REFINING_CONDITIONS = ('b2 off', 'b2 threshold 70')
 
 
@@ -78,11 +78,13 @@ def _stats(values: list[float]) -> dict:
 
 
 def _theta_rms_deg(a: dict, b: dict) -> float:
+    """RMS of theta_a - theta_b over b's (the default's) samples; a trial that stopped
+    early (stop_at_rest) holds its last angle."""
     import numpy as np
 
-    t = np.asarray(a['series']['t_s'])
-    ta = np.asarray(a['series']['theta_rad'])
-    tb = np.interp(t, b['series']['t_s'], b['series']['theta_rad'])
+    t = np.asarray(b['series']['t_s'])
+    tb = np.asarray(b['series']['theta_rad'])
+    ta = np.interp(t, a['series']['t_s'], a['series']['theta_rad'])
     return float(np.degrees(np.sqrt(np.mean((ta - tb) ** 2))))
 
 

@@ -87,8 +87,9 @@ def _trial(job: tuple[str, int, float, str]) -> dict:
     from sgi_common.control.trial_controller import threshold_controller
     from sgi_dem.bed import get_bed
     from sgi_dem.engine import GuardError
+    from sgi_dem.ladder import REST_RUNGS
     from sgi_dem.scene import default_scene
-    from sgi_dem.trial import run_trial
+    from sgi_dem.trial import RestDetector, run_trial
 
     scene, condition = condition_scene(name, rung)
     # neither the bladder angle nor a rung's dt or stiffness factor changes the bed
@@ -96,7 +97,8 @@ def _trial(job: tuple[str, int, float, str]) -> dict:
     cpu0 = time.process_time()
     try:
         result = run_trial(scene, condition, seed, threshold_controller, duration_s=duration_s,
-                           bed=bed, threads=1)
+                           bed=bed, threads=1,
+                           stop_at_rest=RestDetector() if rung in REST_RUNGS else None)
     except GuardError as exc:
         # A rung whose numerics trip a guard has failed on this bed: a result, kept as one
         # (and not run again on resume), not a crash of the whole ensemble.
@@ -112,6 +114,7 @@ def _trial(job: tuple[str, int, float, str]) -> dict:
             'final_rotation_deg': result.final_rotation_deg, 'drift_m': result.drift_m,
             'z_max_m': result.z_max_m, 't0_s': result.t0_s, 'dt_s': result.dt_s,
             'duration_s': duration_s,
+            'stopped_at_rest_s': result.extra.get('stopped_at_rest_s'),
             'series': {k: [round(float(v), 7) for v in s[key][pick]] for k, key in (
                 ('t_s', 't'), ('x_m', 'x'), ('y_m', 'y'), ('theta_rad', 'theta'))}}
 

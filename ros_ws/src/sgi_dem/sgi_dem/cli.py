@@ -142,8 +142,8 @@ def trial_main(argv: list[str] | None = None) -> int:
     from sgi_common.control.trial_controller import threshold_controller
 
     from sgi_dem.engine import EngineError
-    from sgi_dem.ladder import RUNGS, SceneKind, choose
-    from sgi_dem.trial import run_trial, save_result
+    from sgi_dem.ladder import REST_RUNGS, RUNGS, SceneKind, choose
+    from sgi_dem.trial import RestDetector, run_trial, save_result
 
     if args.rung not in RUNGS:
         parser.error(f'--rung {args.rung!r}: one of {", ".join(RUNGS)}')
@@ -175,7 +175,8 @@ def trial_main(argv: list[str] | None = None) -> int:
             result = run_trial(scene, cond, args.seed, threshold_controller,
                                duration_s=args.duration,
                                log=lambda m: print(m, file=sys.stderr, flush=True),
-                               threads=args.threads)
+                               threads=args.threads,
+                               stop_at_rest=RestDetector() if rung in REST_RUNGS else None)
         if args.out:
             save_result(result, args.out)
         print(json.dumps({**result.summary(), 'model': model, 'rung': rung,

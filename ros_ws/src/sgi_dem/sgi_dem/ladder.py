@@ -33,7 +33,11 @@ RUNGS: dict[str, tuple[str, dict[str, Any]]] = {
                          {'contact__stiffness_factor': 20.0}),
     'stiffness_half': ('contact stiffness factor 5 (default 10)',
                        {'contact__stiffness_factor': 5.0}),
+    'stop_at_rest': ('the default numerics, the trial stopped once the intruder is at rest '
+                     '(sgi_dem.trial.RestDetector)', {}),
 }
+# Rungs that stop computing once the intruder is at rest (the same scene).
+REST_RUNGS = ('stop_at_rest',)
 # Rungs that refine the reference: their difference from it is the reference's own error.
 REFINING = ('dt_half', 'stiffness_double')
 # Metrics a tolerance may name, in the units of the error table.

@@ -238,6 +238,44 @@ class TrialResult:
                 **self.extra}
 
 
+@dataclass
+class RestDetector:
+    """Says when the intruder has come to rest, so a trial can stop computing (a rung of the
+    fidelity ladder; the pose is then the final one).
+
+    At rest: the centre slower than ``speed_m_s`` (m/s), the turning slower than
+    ``omega_rad_s`` (rad/s) and the bladder not growing, all of it for ``hold_s`` (s) without
+    a break. A bladder that grows can set the intruder moving again, and a resting intruder
+    turns too slowly to fire a threshold, so nothing of the trial is left to happen.
+    """
+
+    speed_m_s: float = 2e-3
+    omega_rad_s: float = 0.02
+    hold_s: float = 0.05
+    _since_s: float | None = field(default=None, repr=False)
+    _radius_m: float | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ('speed_m_s', 'omega_rad_s', 'hold_s'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise TrialError(f'RestDetector.{name} = {value!r} must be > 0')
+
+    def at_rest(self, t_s: float, vx: float, vy: float, omega: float,
+                bladder_radius_m: float) -> bool:
+        """Feed one sample (s, m/s, rad/s, m); True once at rest for hold_s."""
+        growing = self._radius_m is not None and bladder_radius_m > self._radius_m
+        self._radius_m = bladder_radius_m
+        still = (math.hypot(vx, vy) < self.speed_m_s and abs(omega) < self.omega_rad_s
+                 and not growing)
+        if not still:
+            self._since_s = None
+            return False
+        if self._since_s is None:
+            self._since_s = t_s
+        return t_s - self._since_s >= self.hold_s
+
+
 class PumpController(Protocol):
     """Decides the pump during one simulated trial (times in s on the engine's clock).
 
@@ -262,11 +300,14 @@ def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
               controller: ControllerFactory, duration_s: float = 0.6,
               sample_rate_hz: float = 500.0, bed: PreparedBed | None = None,
               use_cache: bool = True, log: Any = None,
-              threads: int | None = None) -> TrialResult:
+              threads: int | None = None,
+              stop_at_rest: RestDetector | None = None) -> TrialResult:
     """One simulated trial; ``controller(condition)`` sees the true omega at sample_rate_hz.
 
     Each sample is the state at a whole engine step; the duty the controller returns for it
     applies from that instant on. t0 is the first instant (s since release) with a duty > 0.
+    With ``stop_at_rest`` the trial ends once the intruder is at rest (before duration_s);
+    ``extra['stopped_at_rest_s']`` says when (s since release), None if it never was.
     """
     if not math.isfinite(duration_s) or duration_s <= 0.0:
         raise TrialError(f'duration_s = {duration_s!r} not positive')
@@ -282,6 +323,7 @@ def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
     t0: float | None = 0.0 if trial.pump_duty > 0.0 else None
     n_samples = int(round(duration_s * sample_rate_hz))
     period = 1.0 / sample_rate_hz
+    stopped_at_rest_s: float | None = None
     for _ in range(n_samples):
         st = trial.step(period)
         stamp = st.sim_time_s  # the sample's true instant (whole engine steps)
@@ -290,6 +332,10 @@ def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
             t0 = stamp - t_release
         trial.set_pump(duty)
         rows.append(st)
+        if stop_at_rest is not None and stop_at_rest.at_rest(
+                st.t_s, st.vx, st.vy, st.omega, st.bladder_radius_m):
+            stopped_at_rest_s = st.t_s
+            break
     pump.stop(trial.sim_time_s)
     series = {
         't': np.array([r.t_s for r in rows]),
@@ -313,7 +359,8 @@ def run_trial(scene: SceneConfig, condition: TrialCondition, seed: int,
         bed_from_cache=trial.bed.from_cache,
         extra={'bed_phi_2d': trial.bed.phi_2d, 'mass_kg': trial.mass.mass_kg,
                'inertia_com_kg_m2': trial.mass.inertia_com_kg_m2,
-               'com_offset_body_m': list(trial.mass.com_offset_body_m)})
+               'com_offset_body_m': list(trial.mass.com_offset_body_m),
+               'stopped_at_rest_s': stopped_at_rest_s})
 
 
 def save_result(result: TrialResult, path: str) -> None:

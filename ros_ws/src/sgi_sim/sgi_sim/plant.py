@@ -301,15 +301,18 @@ class HoldAfter:
     (mode on): then the plant is advanced, the intruder held, until an advance leaves the
     bladder's radius unchanged (full, or stalled against the grains). The paper's intruder
     stops within ~0.6 s; past ``duration_s`` the plant is no longer advanced, the pose is
-    held and rates read 0.
+    held and rates read 0. With ``rest`` (:class:`sgi_dem.trial.RestDetector`, the
+    stop_at_rest rung) it is held as soon as the intruder is at rest, if that comes first.
     """
 
-    def __init__(self, plant: Plant, duration_s: float) -> None:
+    def __init__(self, plant: Plant, duration_s: float, rest=None) -> None:
         if not math.isfinite(duration_s) or duration_s <= 0.0:
             raise SimConfigError('physics_duration_s', duration_s, 'must be > 0 s')
         self.name = plant.name
         self.inner = plant
         self.duration_s = duration_s
+        self.rest = rest
+        self.stopped_at_rest_s: float | None = None
         self._t_release: float | None = None
         self._held: PlantState | None = None
         self._waiting_s = 0.0
@@ -343,7 +346,13 @@ class HoldAfter:
             self._waiting_s += dt_s
             return replace(self.inner.state(), t_s=self.inner.state().t_s + self._waiting_s)
         state = self.inner.advance(dt_s)
-        if self._t_release is not None and state.t_s - self._t_release >= self.duration_s:
+        since_release = state.t_s - self._t_release
+        at_rest = self.rest is not None and self.rest.at_rest(
+            since_release, state.vx_m_s, state.vy_m_s, state.omega_rad_s,
+            state.bladder_radius_m)
+        if at_rest:
+            self.stopped_at_rest_s = since_release
+        if at_rest or since_release >= self.duration_s:
             self._held = replace(state, vx_m_s=0.0, vy_m_s=0.0, omega_rad_s=0.0,
                                  torque_z_nm=0.0, bladder_torque_z_nm=0.0)
             return self._held

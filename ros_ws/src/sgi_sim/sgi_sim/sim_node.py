@@ -30,7 +30,7 @@ from sgi_common.ros import diagnostics, parameters
 from sgi_common.ros.node_runner import run_node
 from sgi_common.ros.qos import QosKind, QuietEvents, profile, topic_profile
 from sgi_common.ros.worker_inbox import WorkerInbox
-from sgi_dem.ladder import RUNGS
+from sgi_dem.ladder import REST_RUNGS, RUNGS
 from std_msgs.msg import Float32, String
 from std_srvs.srv import SetBool, Trigger
 
@@ -156,7 +156,14 @@ class SimNode(QuietEvents, Node):
         self._outputs = TopicOutputs(self, p, imu_noise_variances(p['imu.rate_hz']),
                                      self._interface)
         self._outputs.imu_scales = (imu.mpu.gyro_lsb_per_dps, imu.mpu.accel_lsb_per_g)
-        self._plant = HoldAfter(self._make_plant(), p['physics_duration_s'])
+        self._rung = p['dem.rung']
+        plant = self._make_plant()  # plant auto may change self._rung
+        rest = None
+        if self._rung in REST_RUNGS:
+            from sgi_dem.trial import RestDetector  # the engine's import only when needed
+
+            rest = RestDetector()
+        self._plant = HoldAfter(plant, p['physics_duration_s'], rest=rest)
         clock = SampleClock(p['imu.rate_hz'], round(p['sim_start_time_s'] * NS_PER_S))
         self._stepper = PlantStepper(self._plant, clock, ActuationQueue(p['actuation_delay_s']))
         # The boards draw their boot ids from the generator after the IMU model: the order of
@@ -234,6 +241,7 @@ class SimNode(QuietEvents, Node):
         if plant == 'auto':
             choice = self._choose_rung()
             plant, rung = ('rom', 'default') if choice.is_rom else ('dem', choice.rung)
+            self._rung = rung
         if plant == 'scripted':
             if p['dem.side_wall'] != 'none':
                 raise SimConfigError('dem.side_wall', p['dem.side_wall'],
