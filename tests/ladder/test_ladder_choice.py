@@ -83,9 +83,13 @@ def test_scenes_outside_what_was_measured_are_refused_with_the_reason():
         assert info.value.field == field, (kind, info.value)
 
 
-def test_a_tolerance_below_the_references_own_error_is_refused():
-    with pytest.raises(LadderError, match='own numerical error'):
-        choose({'final_rotation_deg': 0.2}, SceneKind(2, 'off'), _table())
+def test_a_tolerance_below_the_references_own_error_is_said_to_be_relative_to_it():
+    choice = choose({'final_rotation_deg': 0.2}, SceneKind(2, 'off'), _table())
+    assert choice.rung == REFERENCE
+    assert any(r.startswith('note: final_rotation_deg tolerance 0.2 deg is below') and
+               'dt_half changes it by up to 0.5' in r for r in choice.reasons)
+    choice = choose({'final_rotation_deg': 5.0}, SceneKind(2, 'off'), _table())
+    assert not any(r.startswith('note:') for r in choice.reasons)
 
 
 def test_bad_tolerances_and_a_rom_that_left_its_range_count_as_misses():

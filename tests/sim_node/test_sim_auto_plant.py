@@ -1,5 +1,5 @@
 """plant auto through the graph: sim_node takes the rung the ladder chooses, says so, and
-refuses with the reason when no rung can be shown to meet the tolerance."""
+refuses with the reason when the scene lies outside what the table measured."""
 
 import json
 import math
@@ -26,29 +26,29 @@ def _condition(rotation_error_deg: float, cpu_s: float) -> dict:
             'final_rotation_deg': {'mean': rotation_error_deg, 'se': 1.0, 'n': 3}}
 
 
-def _table(path: Path) -> Path:
-    """A table in which the ROM is 1 deg from the reference on both measured conditions and
-    dt halved moves the reference by 0.5 deg."""
+def _table(path: Path, ballast: int) -> Path:
+    """A table measured at ``ballast`` units only, in which the ROM is 1 deg from the
+    reference on both measured conditions."""
     rungs = {}
-    for rung, error, cpu in (('default', 0.0, 80.0), ('dt_half', 0.5, 160.0),
-                             ('rom', 1.0, 0.001)):
+    for rung, error, cpu in (('default', 0.0, 80.0), ('rom', 1.0, 0.001)):
         rungs[rung] = {'description': rung, 'summary': {'cpu_s': cpu}, 'conditions': {
-            name: _condition(error, cpu) for name in ('b2 off', 'b2 threshold 70')}}
+            name: _condition(error, cpu) for name in (f'b{ballast} off',
+                                                      f'b{ballast} threshold 70')}}
     path.write_text(json.dumps({'rungs': rungs}))
     return path
 
 
-def _graph_trial(tmp_path: Path, tolerance_deg: float) -> subprocess.CompletedProcess:
+def _graph_trial(tmp_path: Path, table_ballast: int) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, '-m', 'sgi_sim.graph_trial', '--plant', 'auto', '--ballast', '2',
          '--mode', 'off', '--physics-duration-s', str(PHYSICS_S), '--tolerance-rotation-deg',
-         str(tolerance_deg), '--error-table', str(_table(tmp_path / 'errors.json')),
+         '5', '--error-table', str(_table(tmp_path / 'errors.json', table_ballast)),
          '--output-dir', str(tmp_path)], capture_output=True, text=True, timeout=240,
         env=dict(os.environ))
 
 
 def test_auto_runs_the_rung_the_ladder_chooses_and_logs_why(tmp_path):
-    proc = _graph_trial(tmp_path, 5.0)
+    proc = _graph_trial(tmp_path, 2)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     log = (tmp_path / 'logs' / 'sim_node.log').read_text()
     assert 'plant auto: rom: the cheapest rung within tolerance' in log
@@ -63,8 +63,8 @@ def test_auto_runs_the_rung_the_ladder_chooses_and_logs_why(tmp_path):
     assert math.degrees(theta[-1]) == pytest.approx(alone.final_rotation_deg, abs=1e-6)
 
 
-def test_auto_refuses_a_tolerance_below_the_references_own_error(tmp_path):
-    proc = _graph_trial(tmp_path, 0.1)
+def test_auto_refuses_a_scene_the_table_did_not_measure(tmp_path):
+    proc = _graph_trial(tmp_path, 1)
     assert proc.returncode != 0
     log = (tmp_path / 'logs' / 'sim_node.log').read_text()
-    assert 'no rung chosen' in log and 'own numerical error' in log, log[-2000:]
+    assert 'no rung chosen' in log and 'measured for ballast [1] only' in log, log[-2000:]

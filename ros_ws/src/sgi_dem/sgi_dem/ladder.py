@@ -163,8 +163,10 @@ def choose(tolerances: dict[str, float], kind: SceneKind,
            table: dict[str, Any] | None = None) -> Choice:
     """The cheapest rung whose worst measured |error| on the matching conditions is within
     every tolerance (metric -> value in the units of :data:`METRICS`). The reference is
-    chosen when nothing cheaper qualifies, unless a tolerance lies below the reference's
-    own numerical error (its refining rungs), which no rung can then be shown to meet."""
+    chosen when nothing cheaper qualifies. Errors are relative to the reference; where a
+    tolerance lies below the reference's own numerical error (what its refining rungs
+    change), the reasons say so: the choice then holds against the reference, not against
+    a converged answer."""
     if not tolerances:
         raise LadderError('tolerances', tolerances, 'name at least one metric')
     for metric, value in tolerances.items():
@@ -175,6 +177,7 @@ def choose(tolerances: dict[str, float], kind: SceneKind,
     table = load_error_table() if table is None else table
     names = matching_conditions(table, kind)
     reasons: list[str] = []
+    notes: list[str] = []
     for rung in REFINING:
         entry = table['rungs'].get(rung)
         if entry is None:
@@ -182,9 +185,10 @@ def choose(tolerances: dict[str, float], kind: SceneKind,
         for metric, tol in tolerances.items():
             worst = _worst(entry, metric, [n for n in names if n in entry['conditions']])
             if worst is not None and worst > tol:
-                raise LadderError(f'tolerance {metric}', tol,
-                                  f"below the reference's own numerical error ({rung} "
-                                  f'changes it by up to {worst:.3g} {METRICS[metric]})')
+                notes.append(f'note: {metric} tolerance {tol:g} {METRICS[metric]} is below the '
+                             f"reference's own numerical error ({rung} changes it by up to "
+                             f'{_text(worst)} {METRICS[metric]}): errors are relative to '
+                             'the reference')
     candidates = []
     for rung, entry in table['rungs'].items():
         if rung in REFINING:
@@ -215,7 +219,7 @@ def choose(tolerances: dict[str, float], kind: SceneKind,
                                            f'{tolerances[m]:g}' for m in tolerances)
                + f'; CPU {cpu:.3g} s per trial)')
     return Choice(rung=rung, worst_errors={m: float(v) for m, v in worst.items()},
-                  cpu_s=cpu, conditions=tuple(names), reasons=(why, *reasons))
+                  cpu_s=cpu, conditions=tuple(names), reasons=(why, *reasons, *notes))
 
 
 def _worst(entry: dict[str, Any], metric: str, names: list[str]) -> float | None:
