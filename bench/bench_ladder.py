@@ -59,13 +59,16 @@ def run_missing(jobs: int, reference_path: Path) -> None:
 
     from sgi_dem.ladder import REFINING
 
-    tool = [sys.executable, str(TOP / 'bench' / 'dem_reference_trials.py'), '--jobs', str(jobs),
-            '--out', str(reference_path)]
+    tool = [sys.executable, str(TOP / 'bench' / 'dem_reference_trials.py'), '--jobs', str(jobs)]
+    rom = [sys.executable, str(TOP / 'bench' / 'bench_rom.py')]
+    if reference_path.resolve() != (RESULTS / 'dem_reference_trials.json').resolve():
+        # only then: a recorded command names no path of this machine
+        tool += ['--out', str(reference_path)]
+        rom += ['--reference', str(reference_path)]
     steps = [tool, *([*tool, '--rung', rung] for rung in CHEAPER_RUNGS),
              *([*tool, '--rung', rung, '--conditions', *REFINING_CONDITIONS]
                for rung in REFINING),
-             [sys.executable, str(TOP / 'bench' / 'bench_rom.py'), '--reference',
-              str(reference_path)]]
+             rom]
     for argv in steps:
         print('+', ' '.join(argv[1:]), flush=True)
         subprocess.run(argv, check=True)

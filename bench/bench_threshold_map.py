@@ -175,6 +175,21 @@ def _markdown(result: dict) -> str:
         for c in result['dem_check']:
             lines.append(f"| {c['condition']} | {c['beds']} | {c['dem_mean']:.1f} ± "
                          f"{c['dem_se']:.1f} | {_deg({'rotation_deg': c['rom']})} |")
+        lines += ['', "The DEM's own optimum per ballast (the threshold of the smallest |mean "
+                  "rotation| among those run) and the thresholds whose mean is within 2 SE of "
+                  'zero:', '', '| ballast | DEM optimum (deg/s) | rotation there (deg) | within '
+                  '2 SE of zero (deg/s) | ROM optimum (deg/s) |', '|---|---|---|---|---|']
+        for ballast, entry in result['ballast'].items():
+            rows = [c for c in result['dem_check'] if c['condition'].startswith(f'b{ballast} ')]
+            if not rows:
+                continue
+            best = min(rows, key=lambda c: abs(c['dem_mean']))
+            zero = [c['condition'].split()[2] for c in rows
+                    if abs(c['dem_mean']) <= 2.0 * c['dem_se']]
+            lines.append(f"| {ballast} | {best['condition'].split()[2]} | "
+                         f"{best['dem_mean']:.1f} ± {best['dem_se']:.1f} | "
+                         f"{', '.join(zero) or 'none'} | "
+                         f"{entry['optimum']['omega_start_dps']:g} |")
     lines += ['', 'The paper reports a plateau of low rotation for 60-80 deg/s with its '
               'intruder and says the threshold must be optimised for the specific intruder; '
               'it is a comparison here, nothing is fitted to it.']
