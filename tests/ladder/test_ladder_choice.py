@@ -1,7 +1,10 @@
 """The choice of a rung from the measured error table (sgi_dem.ladder), on a table built
 here (every number known) and on the packaged one."""
 
+import json
 import math
+import subprocess
+import sys
 
 import pytest
 from sgi_dem.ladder import (
@@ -10,6 +13,7 @@ from sgi_dem.ladder import (
     LadderError,
     SceneKind,
     choose,
+    load_error_table,
 )
 
 
@@ -108,3 +112,41 @@ def test_bad_tolerances_and_a_rom_that_left_its_range_count_as_misses():
                     _table(rom=rom, dt_double=dt_double))
     assert choice.rung == REFERENCE  # a rung that tripped a guard there does not qualify
 
+
+def test_the_packaged_table_is_the_ladders_and_its_choice_holds_against_it():
+    table = load_error_table()
+    assert REFERENCE in table['rungs'] and 'rom' in table['rungs']
+    assert set(table['rungs']) - {'rom'} <= set(RUNGS)
+    choice = choose({'final_rotation_deg': 5.0}, SceneKind(2, 'threshold', 70.0))
+    chosen = table['rungs'][choice.rung]
+    for name in choice.conditions:  # within tolerance on every condition it was judged by
+        assert abs(chosen['conditions'][name]['final_rotation_deg']['mean']) <= 5.0, name
+    cheaper = [r for r, e in table['rungs'].items()
+               if e['summary']['cpu_s'] < choice.cpu_s and r not in ('dt_half',
+                                                                    'stiffness_double')]
+    for rung in cheaper:  # every cheaper rung was passed over, and the reasons say why
+        assert any(line.startswith(f'{rung}:') for line in choice.reasons[1:]), rung
+
+
+def _cli(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'sgi_dem.cli', *argv], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_the_engine_cli_runs_the_rung_auto_chooses_and_refuses_what_was_not_measured():
+    proc = _cli('trial', '--model', 'auto', '--ballast', '2', '--mode', 'threshold',
+                '--tolerance', 'final_rotation_deg=1000', '--duration', '0.7')
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary['model'] == 'rom'  # the cheapest rung meets any tolerance that loose
+    assert summary['model_reasons'][0].startswith('rom: the cheapest rung')
+    proc = _cli('trial', '--model', 'auto', '--side-wall', 'left')
+    assert proc.returncode == 2 and 'no rung was measured with a side wall' in proc.stderr
+    proc = _cli('choose_model', '--ballast', '2', '--mode', 'threshold', '--omega-start-dps',
+                '70', '--tolerance', 'final_rotation_deg=5')
+    assert proc.returncode == 0, proc.stderr
+    answer = json.loads(proc.stdout)
+    assert answer['rung'] == choose({'final_rotation_deg': 5.0},
+                                    SceneKind(2, 'threshold', 70.0)).rung
+    proc = _cli('choose_model', '--ballast', '4', '--mode', 'threshold')
+    assert proc.returncode == 2 and 'no condition of this mode was measured' in proc.stderr
