@@ -19,6 +19,10 @@ def test_interrupted_trial_turns_the_pump_off_and_closes_a_readable_bag(lab_grap
 
     graph = lab_graph(motion='rest', placement='offboard')
     commands = TopicLog(graph.ros, Float32, 'pump/command', 10)
+    # The controller sends the "on" once, at arm: the test must already be listening, so the
+    # trial starts only once this node has discovered the controller's publisher.
+    assert wait_until(lambda: graph.ros.node.count_publishers('pump/command') >= 1,
+                      timeout=scaled(20))
     out = tmp_path / 'runs'
     # Mode "on": the pump runs from the arm; the intruder never reaches this rest criterion.
     proc = graph.launcher.ros_run(
