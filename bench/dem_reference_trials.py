@@ -30,9 +30,10 @@ import datetime as dt
 import json
 import os
 from pathlib import Path
-import re
 import sys
 import time
+
+from sgi_dem.ladder import parse_condition
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -48,20 +49,6 @@ HELD_OUT = ('b4 off', 'b2 threshold 40', 'b2 threshold 110', 'b2 threshold 70 bl
 
 
 
-_NAME = re.compile(r'^b(\d+) (off|on|threshold (\d+(?:\.\d+)?))(?: bladder (-?\d+(?:\.\d+)?))?$')
-
-
-def parse_condition(name: str) -> tuple[int, str, float, float | None]:
-    """'b2 threshold 70 bladder 180' -> (ballast, mode, omega_start deg/s, bladder angle deg
-    or None); the names of :data:`CONDITIONS` and any other of that form."""
-    match = _NAME.match(name)
-    if match is None:
-        raise ValueError(f'condition {name!r} is not "b<N> off|on|threshold <deg/s>'
-                         '[ bladder <deg>]"')
-    ballast, mode_text, omega, angle = match.groups()
-    mode = mode_text.split()[0]
-    return (int(ballast), mode, float(omega) if omega else 70.0,
-            float(angle) if angle is not None else None)
 
 
 def condition_scene(name: str, rung: str = 'default'):

@@ -20,7 +20,7 @@ import math
 import operator
 from typing import Any
 
-from sgi_common.errors import SgiError
+from sgi_common.errors import FieldValueError
 from sgi_common.side_wall import DEFAULT_GAP_M, GAP_MAX_M, SideWall, SideWallError
 
 __all__ = ['BALLAST_UNITS_MAX', 'ConditionError', 'Mode', 'OMEGA_START_MAX_DPS', 'PlantKind',
@@ -31,14 +31,8 @@ BALLAST_UNITS_MAX = 10  # the simulation's range (units of 21.64 g on the left h
 OMEGA_START_MAX_DPS = 2000.0
 
 
-class ConditionError(SgiError, ValueError):
+class ConditionError(FieldValueError):
     """A trial condition field out of range or of an unknown kind; names field and value."""
-
-    def __init__(self, field: str, value: object, reason: str) -> None:
-        self.field = field
-        self.value = value
-        self.reason = reason
-        super().__init__(f'{field} = {value!r}: {reason}')
 
 
 class Mode(StrEnum):

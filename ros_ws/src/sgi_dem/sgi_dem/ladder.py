@@ -14,11 +14,15 @@ from dataclasses import dataclass
 import json
 import math
 from pathlib import Path
+import re
 from typing import Any
+
+from sgi_common.errors import FieldValueError
 
 from sgi_dem.errors import SgiSimError
 
 ERROR_TABLE_FILE = Path(__file__).resolve().parent / 'ladder_errors.json'
+DEFAULT_BLADDER_ANGLE_DEG = 225.0  # the scene's, where a condition name gives none
 REFERENCE = 'default'
 ROM = 'rom'
 
@@ -44,17 +48,8 @@ REFINING = ('dt_half', 'stiffness_double')
 METRICS = {'final_rotation_deg': 'deg', 'drift_cm': 'cm', 'depth_cm': 'cm', 't0_s': 's'}
 
 
-class LadderError(SgiSimError, ValueError):
+class LadderError(SgiSimError, FieldValueError):
     """No rung can be chosen: ``field`` and ``value`` say what was asked, ``reason`` why."""
-
-    def __init__(self, field: str, value: object, reason: str) -> None:
-        self.field = field
-        self.value = value
-        self.reason = reason
-        super().__init__(f'{field} = {value!r}: {reason}')
-
-    def __reduce__(self):  # rebuilt from its fields, not from the formatted message
-        return (type(self), (self.field, self.value, self.reason))
 
 
 @dataclass(frozen=True)
@@ -67,7 +62,7 @@ class SceneKind:
     ballast_units: int
     mode: str | None = None
     omega_start_dps: float | None = None
-    bladder_angle_deg: float = 225.0
+    bladder_angle_deg: float = DEFAULT_BLADDER_ANGLE_DEG
     side_wall: bool = False
 
 
@@ -106,17 +101,28 @@ def load_error_table(path: str | Path | None = None) -> dict[str, Any]:
     return table
 
 
-def _parse_condition(name: str) -> dict[str, Any]:
-    """'b2 threshold 70 bladder 180' -> its fields (the reference tool's names)."""
-    words = name.split()
-    out: dict[str, Any] = {'ballast_units': int(words[0][1:]), 'mode': words[1],
-                           'omega_start_dps': None, 'bladder_angle_deg': 225.0}
-    rest = words[2:]
-    if words[1] == 'threshold':
-        out['omega_start_dps'] = float(rest.pop(0))
-    if rest[:1] == ['bladder']:
-        out['bladder_angle_deg'] = float(rest[1])
-    return out
+_CONDITION_NAME = re.compile(
+    r'^b(\d+) (off|on|threshold (\d+(?:\.\d+)?))(?: bladder (-?\d+(?:\.\d+)?))?$')
+
+
+def parse_condition(name: str) -> tuple[int, str, float, float | None]:
+    """'b2 threshold 70 bladder 180' -> (ballast, mode, omega_start deg/s, bladder angle deg
+    or None): the condition names of the reference trials (bench/dem_reference_trials.py)
+    and of the error table. omega_start is 70 deg/s when the mode has none."""
+    match = _CONDITION_NAME.match(name)
+    if match is None:
+        raise LadderError('condition', name,
+                          'is not "b<N> off|on|threshold <deg/s>[ bladder <deg>]"')
+    ballast, mode_text, omega, angle = match.groups()
+    return (int(ballast), mode_text.split()[0], float(omega) if omega else 70.0,
+            float(angle) if angle is not None else None)
+
+
+def _condition_fields(name: str) -> dict[str, Any]:
+    ballast, mode, omega_start, angle = parse_condition(name)
+    return {'ballast_units': ballast, 'mode': mode,
+            'omega_start_dps': omega_start if mode == 'threshold' else None,
+            'bladder_angle_deg': DEFAULT_BLADDER_ANGLE_DEG if angle is None else angle}
 
 
 def matching_conditions(table: dict[str, Any], kind: SceneKind) -> list[str]:
@@ -128,7 +134,7 @@ def matching_conditions(table: dict[str, Any], kind: SceneKind) -> list[str]:
                           'run the DEM (plant dem)')
     measured: dict[str, dict[str, Any]] = {}
     for entry in table['rungs'].values():
-        measured.update({name: _parse_condition(name) for name in entry['conditions']})
+        measured.update({name: _condition_fields(name) for name in entry['conditions']})
     ballasts = sorted({c['ballast_units'] for c in measured.values()})
     if kind.ballast_units not in ballasts:
         raise LadderError('ballast_units', kind.ballast_units,

@@ -15,13 +15,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import math
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from sgi_common.condition import ConditionError, Mode, PlantKind, SideWall, TrialCondition
 from sgi_dem.bladder import BladderModel
 from sgi_dem.scene import BladderConfig
 
 from sgi_sim.sim_errors import PlantError, SimConfigError
+
+if TYPE_CHECKING:  # the engine is imported only by the plants that need it
+    from sgi_dem.trial import RestDetector
 
 PLANTS = tuple(k.value for k in PlantKind)
 
@@ -305,7 +308,8 @@ class HoldAfter:
     stop_at_rest rung) it is held as soon as the intruder is at rest, if that comes first.
     """
 
-    def __init__(self, plant: Plant, duration_s: float, rest=None) -> None:
+    def __init__(self, plant: Plant, duration_s: float,
+                 rest: RestDetector | None = None) -> None:
         if not math.isfinite(duration_s) or duration_s <= 0.0:
             raise SimConfigError('physics_duration_s', duration_s, 'must be > 0 s')
         self.name = plant.name

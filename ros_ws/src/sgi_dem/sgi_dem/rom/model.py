@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sgi_common.errors import FieldValueError
 
 from sgi_dem.errors import SgiSimError
 from sgi_dem.intruder import intruder_mass
@@ -37,17 +38,8 @@ class RomError(SgiSimError):
     """Root of the ROM's errors."""
 
 
-class RomConfigError(RomError, ValueError):
+class RomConfigError(RomError, FieldValueError):
     """A ROM setting or coefficient out of range, or a scene the ROM does not model."""
-
-    def __init__(self, field: str, value: object, reason: str) -> None:
-        self.field = field
-        self.value = value
-        self.reason = reason
-        super().__init__(f'{field} = {value!r}: {reason}')
-
-    def __reduce__(self):  # rebuilt from its fields, not from the formatted message
-        return (type(self), (self.field, self.value, self.reason))
 
 
 class RomStepError(RomError):
